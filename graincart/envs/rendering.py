@@ -1,0 +1,196 @@
+"""Top-down pygame drawing of the GrainCart world, north up, following the formation.
+
+Drawn to scale from the vehicles' ``outline()``: the combine's path, the combine (body and
+header), its auger from the tank to the spout, the tractor, the cart (bin and tongue) and
+the bin's spout circle; bars for the tank and cart fill; time and grain totals. Works
+without a display (a ``pygame.Surface``); ``human`` mode opens a window.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graincart.envs.world import TrackTable, WorldState
+from graincart.vehicles import VehicleSet
+
+FIELD = (196, 178, 122)
+GRID = (181, 163, 108)
+PATH = (150, 128, 80)
+COMBINE = (54, 124, 43)
+HEADER = (222, 184, 36)
+TRACTOR = (176, 42, 32)
+CART = (52, 84, 150)
+GRAIN = (232, 196, 82)
+AUGER = (90, 90, 90)
+OUTLINE = (25, 25, 25)
+TEXT = (20, 20, 20)
+SPOUT = {"transfer": (40, 160, 40), "spill": (210, 30, 30), "idle": (25, 25, 25)}
+VIEW_REACHES = 6.0
+"""The view spans this many auger reaches (|combine.spout_y|), about 40 m full-scale."""
+
+
+def _box(half_length: float, half_width: float) -> np.ndarray:
+    """(4, 2) corners of a rectangle centred on the origin [m]."""
+    return np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * (half_length, half_width)
+
+
+class Renderer:
+    """Draws :class:`WorldState` frames of one vehicle set and combine track.
+
+    Args:
+        vehicles: the vehicle set drawn.
+        track: the combine's sampled trajectory (its path is drawn).
+        size: (width, height) of the frame [px].
+        human: open a window (needs a display) and show every frame in it.
+        fps: frame rate of the window [1/s].
+    """
+
+    def __init__(
+        self,
+        vehicles: VehicleSet,
+        track: TrackTable,
+        size: tuple[int, int] = (600, 600),
+        human: bool = False,
+        fps: float = 10.0,
+    ):
+        import pygame
+
+        self._pg = pygame
+        self.vehicles = vehicles
+        self.size = size
+        self.fps = fps
+        self.view_m = VIEW_REACHES * abs(vehicles.combine.spout_y)
+        self.px_per_m = min(size) / self.view_m
+        self.grid_m = 10.0 ** math.floor(math.log10(self.view_m / 3.0))
+        step = max(1, round(0.5 * self.grid_m / track.h / max(vehicles.combine.max_speed, 1e-9)))
+        self._path = np.c_[track.x[::step], track.y[::step]]
+        self._outlines = {
+            "combine": vehicles.combine.outline(),
+            "tractor": vehicles.tractor.outline(),
+            "cart": vehicles.cart.outline(),
+        }
+        tr = vehicles.tractor
+        rear = _box(0.28 * tr.wheelbase, 0.1 * tr.track)
+        front = _box(0.2 * tr.wheelbase, 0.08 * tr.track)
+        half = 0.5 * tr.track
+        steered = vehicles.tractor_model == "car"
+        self._wheels = [(rear, (0.0, y), False) for y in (-half, half)]
+        self._wheels += [(front, (tr.wheelbase, y), steered) for y in (-half, half)]
+        pygame.font.init()
+        self._font = pygame.font.Font(None, max(14, size[1] // 36))
+        self.surface = pygame.Surface(size)
+        self.window = None
+        if human:
+            try:
+                pygame.display.init()
+                self.window = pygame.display.set_mode(size)
+            except pygame.error as exc:
+                raise RuntimeError(
+                    f"render_mode='human' needs a display ({exc}); use render_mode='rgb_array'"
+                ) from exc
+            pygame.display.set_caption("GrainCart")
+            self._clock = pygame.time.Clock()
+
+    def _screen(self, xy: np.ndarray) -> np.ndarray:
+        """World points (N, 2) [m] to pixels (N, 2), y up."""
+        w, h = self.size
+        return np.c_[
+            w / 2 + (xy[:, 0] - self._centre[0]) * self.px_per_m,
+            h / 2 - (xy[:, 1] - self._centre[1]) * self.px_per_m,
+        ]
+
+    def _polygon(self, corners: np.ndarray, pose, fill, width: int = 0) -> None:
+        x, y, th = pose
+        c, s = math.cos(th), math.sin(th)
+        world = corners @ np.array([[c, s], [-s, c]]) + (x, y)
+        points = self._screen(world).tolist()
+        if width:
+            self._pg.draw.lines(self.surface, fill, False, points, width)
+        else:
+            self._pg.draw.polygon(self.surface, fill, points)
+            self._pg.draw.aalines(self.surface, OUTLINE, True, points)
+
+    def draw(self, s: WorldState) -> None:
+        """Draw the frame of state ``s`` on :attr:`surface` (and the window, if any)."""
+        pg, v = self._pg, self.vehicles
+        combine = (s.combine_x, s.combine_y, s.combine_theta)
+        tractor = (s.tractor_x, s.tractor_y, s.tractor_theta)
+        cart = (s.cart_x, s.cart_y, s.cart_theta)
+        self._centre = (0.5 * (s.combine_x + s.bin_x), 0.5 * (s.combine_y + s.bin_y))
+        surf = self.surface
+        surf.fill(FIELD)
+        self._grid()
+        pg.draw.lines(surf, PATH, False, self._screen(self._path).tolist(), 2)
+
+        o = self._outlines
+        self._polygon(o["cart"]["tongue"], cart, OUTLINE, width=max(2, round(0.15 * self.px_per_m)))
+        self._polygon(o["cart"]["bin"], cart, CART)
+        fill = s.cart_kg / v.cart.capacity_kg
+        if fill > 0:  # grain heaped from the rear of the bin
+            rear, half = v.cart.bin_center_x - v.cart.bin_length / 2, 0.4 * v.cart.bin_width
+            front = rear + fill * v.cart.bin_length
+            grain = np.array([[front, half], [rear, half], [rear, -half], [front, -half]])
+            self._polygon(grain, cart, GRAIN)
+        bin_centre = self._screen(np.array([[s.bin_x, s.bin_y]]))[0]
+        pg.draw.circle(surf, OUTLINE, bin_centre, v.cart.spout_radius * self.px_per_m, 1)
+        self._polygon(o["tractor"]["body"], tractor, TRACTOR)
+        for corners, centre, steered in self._wheels:
+            c, sn = (math.cos(s.steer_rad), math.sin(s.steer_rad)) if steered else (1.0, 0.0)
+            self._polygon(corners @ np.array([[c, sn], [-sn, c]]) + centre, tractor, OUTLINE)
+        self._polygon(o["combine"]["header"], combine, HEADER)
+        self._polygon(o["combine"]["body"], combine, COMBINE)
+
+        c = v.combine
+        auger = np.array([[c.auger_pivot_x, c.auger_pivot_y], [c.spout_x, c.spout_y]])
+        self._polygon(auger, combine, AUGER, width=max(2, round(0.35 * self.px_per_m)))
+        mode = "idle" if not s.unloading else "transfer" if s.spout_inside else "spill"
+        spout = self._screen(np.array([[s.spout_x, s.spout_y]]))[0]
+        pg.draw.circle(surf, SPOUT[mode], spout, max(3, round(0.4 * self.px_per_m)))
+
+        self._bar(0, "tank", s.tank_kg / c.tank_capacity_kg)
+        self._bar(1, "cart", fill)
+        lines = (
+            f"t = {s.time_s:6.1f} s",
+            f"transferred {s.transferred_kg:8.0f} kg",
+            f"spilled {s.spilled_kg:8.0f} kg",
+            f"collisions {s.collisions}",
+        )
+        for i, text in enumerate(lines):
+            surf.blit(self._font.render(text, True, TEXT), (self.size[0] - 190, 8 + 18 * i))
+        if self.window is not None:
+            self.window.blit(surf, (0, 0))
+            pg.event.pump()
+            pg.display.flip()
+            self._clock.tick(self.fps)
+
+    def _grid(self) -> None:
+        w, h = self.size
+        g, k = self.grid_m, self.px_per_m
+        cx, cy = self._centre
+        x0 = math.floor((cx - w / 2 / k) / g) * g
+        for x in np.arange(x0, cx + w / 2 / k + g, g):
+            px = w / 2 + (x - cx) * k
+            self._pg.draw.line(self.surface, GRID, (px, 0), (px, h))
+        y0 = math.floor((cy - h / 2 / k) / g) * g
+        for y in np.arange(y0, cy + h / 2 / k + g, g):
+            py = h / 2 - (y - cy) * k
+            self._pg.draw.line(self.surface, GRID, (0, py), (w, py))
+
+    def _bar(self, row: int, label: str, fraction: float) -> None:
+        pg = self._pg
+        x, y, w, h = 52, 10 + 22 * row, 120, 14
+        self.surface.blit(self._font.render(label, True, TEXT), (8, y))
+        pg.draw.rect(self.surface, (235, 235, 235), (x, y, w, h))
+        pg.draw.rect(self.surface, GRAIN, (x, y, round(w * min(max(fraction, 0.0), 1.0)), h))
+        pg.draw.rect(self.surface, OUTLINE, (x, y, w, h), 1)
+
+    def rgb_array(self) -> np.ndarray:
+        """The last frame as (height, width, 3) uint8."""
+        return np.transpose(self._pg.surfarray.array3d(self.surface), (1, 0, 2)).copy()
+
+    def close(self) -> None:
+        if self.window is not None:
+            self._pg.display.quit()
+            self.window = None

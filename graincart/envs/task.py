@@ -1,0 +1,593 @@
+"""What the Gymnasium and PettingZoo envs share: the scenario keywords, the world they
+build, and the observations, reward terms, info and episode metrics computed from it."""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import dataclass, field, fields
+from os import PathLike
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+from graincart.envs.world import MAX_SPEED_FACTOR, World, WorldState
+from graincart.field import synthetic
+from graincart.field.trajectory import Trajectory
+from graincart.vehicles import VehicleSet, preset
+
+TRAJECTORIES = ("finishing-pass", "straight", "headland-turn", "s-curve", "speed-changes")
+"""Named synthetic combine paths (generated for the full-scale combine)."""
+JACKKNIFE_RAD = math.pi / 2
+"""|hitch angle| beyond which the episode ends as a jackknife [rad] (Lamiraux-Laumond)."""
+SPOUT_SCALE_RADII = 4.0
+"""Spout errors are normalised by this many ``cart.spout_radius`` (10 m full-scale)."""
+POSITION_SCALE_REACH = 4.0
+"""Relative positions are normalised by this many ``|combine.spout_y|`` (26 m full-scale)."""
+
+TRACTOR_REWARD_WEIGHTS = {
+    "spout_distance": -1.0,
+    "inside": 1.0,
+    "transfer": 1.0,
+    "spill": -2.0,
+    "collision": -100.0,
+    "jackknife": -100.0,
+    "clearance": -1.0,
+    "control_effort": -0.05,
+    "violation": -0.5,
+}
+"""Default weights of the tractor's reward terms (see :meth:`FormationTask.reward_terms`)."""
+COMBINE_REWARD_WEIGHTS = {
+    "spout_distance": -1.0,
+    "inside": 1.0,
+    "transfer": 1.0,
+    "spill": -2.0,
+    "collision": -100.0,
+    "slowdown": -1.0,
+}
+"""Default weights of the combine's reward terms (PettingZoo)."""
+
+
+def weighted(weights: dict[str, float], terms: dict[str, float]) -> float:
+    """The reward: ``sum(weights[k] * terms[k])``."""
+    return sum(weights[k] * v for k, v in terms.items())
+
+
+def check_weights(name: str, weights, defaults: dict[str, float]) -> dict[str, float]:
+    """``defaults`` updated with ``weights`` (a mapping of known term names to numbers)."""
+    if weights is None:
+        return dict(defaults)
+    if not hasattr(weights, "items"):
+        raise ValueError(f"{name} must be a dict of term -> weight, got {weights!r}")
+    unknown = sorted(set(weights) - set(defaults))
+    if unknown:
+        raise ValueError(f"{name}: unknown reward terms {unknown}; valid terms: {list(defaults)}")
+    out = dict(defaults)
+    for key, value in weights.items():
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if not (number and math.isfinite(value)):
+            raise ValueError(f"{name}[{key!r}] must be a finite number, got {value!r}")
+        out[key] = float(value)
+    return out
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Every scenario keyword of the envs, with its default (see ``GrainCartEnv``)."""
+
+    preset: str | VehicleSet = "full-scale"
+    tractor_model: str | None = None
+    mount: str | None = None
+    trajectory: str | Trajectory = "finishing-pass"
+    track: str | PathLike | None = None
+    pass_index: int | None = None
+    window: tuple[float, float] | None = None
+    offset: tuple[float, float] | None = None
+    gnss_noise: float = 0.0
+    actuation_delay: float = 0.0
+    wheel_slip: float = 0.0
+    control_dt: float = 0.1
+    physics_substeps: int = 2
+    initial_tank_fill: float = 0.8
+    unload_start_s: float = 5.0
+    start_perturbation: float | None = None
+    grain_yield_kg_m2: float | None = None
+    reward_weights: dict[str, float] | None = field(default=None, hash=False)
+    preview_points: int = 5
+    preview_dt: float = 1.0
+
+    @classmethod
+    def from_kwargs(cls, owner: str, kwargs: dict, extra: tuple[str, ...] = ()) -> Scenario:
+        """The scenario of ``kwargs``; an unknown keyword raises TypeError listing the
+        valid ones (``extra`` are the owner's own keywords, already taken out)."""
+        valid = [f.name for f in fields(cls)]
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise TypeError(
+                f"{owner} got unknown keyword argument(s) {unknown}; valid keywords: "
+                f"{sorted([*valid, *extra, 'render_mode'])}"
+            )
+        return cls(**kwargs)
+
+    def __post_init__(self) -> None:
+        k = self.preview_points
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k <= 50:
+            raise ValueError(f"preview_points must be an int in [0, 50], got {k!r}")
+        dt = self.preview_dt
+        if isinstance(dt, bool) or not isinstance(dt, int | float) or not 0 < dt < math.inf:
+            raise ValueError(f"preview_dt must be a positive number [s], got {dt!r}")
+        if self.track is None and self.pass_index is not None:
+            raise ValueError("pass_index selects a pass of a real track: give track= too")
+        if self.track is not None and self.trajectory != "finishing-pass":
+            raise ValueError("give either trajectory= or track=, not both")
+        if isinstance(self.trajectory, str) and self.trajectory not in TRAJECTORIES:
+            raise ValueError(
+                f"trajectory={self.trajectory!r}: expected one of {TRAJECTORIES} or a Trajectory"
+            )
+        if not isinstance(self.trajectory, str | Trajectory):
+            raise ValueError(
+                f"trajectory must be a name in {TRAJECTORIES} or a Trajectory, "
+                f"got {type(self.trajectory).__name__}"
+            )
+
+    def vehicle_set(self) -> VehicleSet:
+        """The preset with ``tractor_model`` and ``mount`` replaced where given."""
+        changes = {k: getattr(self, k) for k in ("tractor_model", "mount") if getattr(self, k)}
+        if isinstance(self.preset, VehicleSet):
+            return self.preset.with_(**changes)
+        if not isinstance(self.preset, str):
+            raise ValueError(f"preset must be a preset name or a VehicleSet, got {self.preset!r}")
+        return preset(self.preset, **changes)
+
+    def combine_path(self, vehicles: VehicleSet):
+        """(trajectory, harvest_rate_kg_s) of the combine; the rate is None unless a real
+        track logs grain flow."""
+        rate = None
+        if self.track is not None:
+            from graincart.field import load_track
+
+            track = load_track(Path(self.track))
+            if self.pass_index is not None or self.window is not None:
+                track = track.select(pass_index=self.pass_index, window=self.window)
+            flow = track.columns.get("flow")
+            if flow is not None and np.isfinite(flow).any():
+                rate = functools.partial(np.interp, xp=track.t, fp=np.nan_to_num(flow))
+            return track.trajectory(), rate
+        if isinstance(self.trajectory, Trajectory):
+            trajectory = self.trajectory
+        else:
+            scale = vehicles.combine.header_width / preset("full-scale").combine.header_width
+            trajectory = named_trajectory(self.trajectory, round(scale, 12))
+        if self.window is not None:
+            try:
+                t0, t1 = self.window
+            except (TypeError, ValueError):
+                raise ValueError(f"window must be (t0, t1) [s], got {self.window!r}") from None
+            trajectory = trajectory.window(t0, t1)
+        return trajectory, rate
+
+
+@functools.cache
+def named_trajectory(name: str, scale: float = 1.0) -> Trajectory:
+    """A named synthetic path for a combine ``scale`` times full size: lengths times
+    ``scale``, times by ``sqrt(scale)`` (Froude scaling, as the lab preset's speeds)."""
+    field_ = synthetic.default_field
+    trajectory = {
+        "finishing-pass": synthetic.default_trajectory,
+        "straight": lambda: field_().straight_pass(),
+        "headland-turn": lambda: field_().headland_turn(),
+        "s-curve": synthetic.s_curve,
+        "speed-changes": synthetic.speed_changes,
+    }[name]()
+    if scale == 1.0:
+        return trajectory
+    ts = math.sqrt(scale)
+    path, progress = trajectory.path, trajectory.progress
+    return Trajectory(
+        BSpline(path.t * scale, path.c * scale, path.k),
+        BSpline(progress.t * ts, progress.c * scale, progress.k),
+        name=f"{trajectory.name} x{scale:g}",
+        t_bounds=(trajectory.t_start * ts, trajectory.t_end * ts),
+    )
+
+
+def _to_frame(x: float, y: float, theta: float) -> tuple[float, float]:
+    """World vector (x, y) in a frame rotated by ``theta``."""
+    c, s = math.cos(theta), math.sin(theta)
+    return c * x + s * y, c * y - s * x
+
+
+class FormationTask:
+    """The world of a scenario and everything the envs compute from its state.
+
+    Call :meth:`reset`, then per step :meth:`advance` with the tractor's normalised
+    action and the combine's speed scale; read :attr:`state`, :attr:`end_reason`, the
+    observations, :meth:`reward_terms` and :meth:`info`.
+    """
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.vehicles = scenario.vehicle_set()
+        trajectory, rate = scenario.combine_path(self.vehicles)
+        self.world = World(
+            self.vehicles,
+            trajectory,
+            offset=scenario.offset,
+            control_dt=scenario.control_dt,
+            physics_substeps=scenario.physics_substeps,
+            initial_tank_fill=scenario.initial_tank_fill,
+            unload_start_s=scenario.unload_start_s,
+            grain_yield_kg_m2=scenario.grain_yield_kg_m2,
+            harvest_rate_kg_s=rate,
+            gnss_noise=scenario.gnss_noise,
+            actuation_delay=scenario.actuation_delay,
+            wheel_slip=scenario.wheel_slip,
+            start_perturbation=scenario.start_perturbation,
+        )
+        self.weights = check_weights(
+            "reward_weights", scenario.reward_weights, TRACTOR_REWARD_WEIGHTS
+        )
+        v = self.vehicles
+        tr, c, cart = v.tractor, v.combine, v.cart
+        self.turn_limit = tr.max_steer if v.tractor_model == "car" else tr.max_yaw_rate
+        self._spout_scale = 1.0 / (SPOUT_SCALE_RADII * cart.spout_radius)
+        self._pos_scale = 1.0 / (POSITION_SCALE_REACH * abs(c.spout_y))
+        k, dt = scenario.preview_points, scenario.preview_dt
+        self._preview_dt = [dt * (i + 1) for i in range(k)]
+        self._preview_scale = 1.0 / (MAX_SPEED_FACTOR * c.max_speed * max(k, 1) * dt)
+        self._grain_step = c.unload_rate_kg_s * scenario.control_dt
+        self._margin = 0.5 * v.deviation_radius
+        self.state: WorldState | None = None
+        self._renderer = None
+
+    @property
+    def trajectory(self) -> Trajectory:
+        return self.world.trajectory
+
+    # ------------------------------------------------------------------ stepping
+    def reset(self, rng: np.random.Generator) -> None:
+        self.world.reset(rng)
+        self.state = self.world.state()
+        self.action = (0.0, 0.0)
+        self.end_reason: str | None = None
+        self._delta_action = 0.0
+        self._transfer = self._spill = 0.0
+        self._new_contact = False
+        s = self.state
+        self._m = {
+            "steps": 0,
+            "inside": 0,
+            "unloading": 0,
+            "inside_unloading": 0,
+            "distance_sum": 0.0,
+            "distance_max": 0.0,
+            "min_clearance_m": s.min_clearance_m,
+            "max_abs_hitch_rad": abs(s.hitch_rad),
+            "max_abs_steer_rad": abs(s.steer_rad),
+            "steer_violations": 0,
+            "hitch_violations": 0,
+            "cart_error_sq": 0.0,
+            "cart_error_max": 0.0,
+        }
+
+    def command(self, action: tuple[float, float]) -> tuple[float, float]:
+        """Tractor (speed [m/s], turn) of a normalised action in [-1, 1]^2."""
+        return (
+            0.5 * (action[0] + 1.0) * self.vehicles.tractor.max_speed,
+            action[1] * self.turn_limit,
+        )
+
+    def advance(self, action: tuple[float, float], speed_scale: float = 1.0) -> None:
+        """One control step: the tractor's clipped normalised action, the combine's rate."""
+        prev = self.state
+        da, db = action[0] - self.action[0], action[1] - self.action[1]
+        self._delta_action = 0.125 * (da * da + db * db)
+        self.action = action
+        self.world.step(*self.command(action), speed_scale)
+        s = self.state = self.world.state()
+        self._transfer = (s.transferred_kg - prev.transferred_kg) / self._grain_step
+        self._spill = (s.spilled_kg - prev.spilled_kg) / self._grain_step
+        self._new_contact = s.collisions > prev.collisions
+        if self._new_contact:
+            self.end_reason = "collision"
+        elif abs(s.hitch_rad) > JACKKNIFE_RAD:
+            self.end_reason = "jackknife"
+        elif s.track_done:
+            self.end_reason = "track_end"
+        self._update_metrics()
+
+    def _update_metrics(self) -> None:
+        s, m, v = self.state, self._m, self.vehicles
+        ex, ey = self.cart_error()
+        err = math.hypot(ex, ey)
+        m["steps"] += 1
+        m["inside"] += s.spout_inside
+        m["unloading"] += s.unloading
+        m["inside_unloading"] += s.spout_inside and s.unloading
+        m["distance_sum"] += s.spout_to_cart_m
+        m["distance_max"] = max(m["distance_max"], s.spout_to_cart_m)
+        m["min_clearance_m"] = min(m["min_clearance_m"], s.min_clearance_m)
+        m["max_abs_hitch_rad"] = max(m["max_abs_hitch_rad"], abs(s.hitch_rad))
+        m["max_abs_steer_rad"] = max(m["max_abs_steer_rad"], abs(s.steer_rad))
+        m["steer_violations"] += abs(s.steer_rad) > v.tractor.max_steer
+        m["hitch_violations"] += abs(s.hitch_rad) > v.max_hitch
+        m["cart_error_sq"] += err * err
+        m["cart_error_max"] = max(m["cart_error_max"], err)
+
+    # ------------------------------------------------------------------ readouts
+    def cart_error(self) -> tuple[float, float]:
+        """Cart axle minus its formation position (eqs 6-7), combine frame [m]."""
+        s = self.state
+        x, y = _to_frame(s.cart_x - s.combine_x, s.cart_y - s.combine_y, s.combine_theta)
+        dx, dy = self.world.offset
+        return x - dx, y - dy
+
+    def _observed_spout_error(self) -> tuple[float, float]:
+        """Spout minus bin centre [m, world axes] from the GNSS fixes, the true headings
+        and the hitch-angle sensor (the cart pose follows from the tractor's)."""
+        s, v = self.state, self.vehicles
+        xc, yc, xt, yt = s.gnss
+        c = v.combine
+        cc, sc = math.cos(s.combine_theta), math.sin(s.combine_theta)
+        ct, st = math.cos(s.tractor_theta), math.sin(s.tractor_theta)
+        ck, sk = math.cos(s.cart_theta), math.sin(s.cart_theta)
+        reach = v.cart.bin_center_x - v.cart.hitch_length
+        bx = xt - v.hitch_offset * ct + reach * ck
+        by = yt - v.hitch_offset * st + reach * sk
+        return xc + cc * c.spout_x - sc * c.spout_y - bx, yc + sc * c.spout_x + cc * c.spout_y - by
+
+    def _preview(self, theta: float) -> list[float]:
+        """Combine positions ahead (track time ``k * preview_dt * speed_scale``) minus its
+        current one, in a frame at ``theta``, normalised."""
+        s = self.state
+        pose, k = self.world.track.pose, self._preview_scale
+        out = []
+        for dt in self._preview_dt:
+            x, y, _ = pose(s.tau + dt * s.speed_scale)
+            px, py = _to_frame(x - s.combine_x, y - s.combine_y, theta)
+            out += (px * k, py * k)
+        return out
+
+    def _grain(self) -> list[float]:
+        s, v = self.state, self.vehicles
+        return [
+            s.tank_kg / v.combine.tank_capacity_kg,
+            s.cart_kg / v.cart.capacity_kg,
+            float(s.unloading),
+        ]
+
+    def tractor_observation(self) -> np.ndarray:
+        """The tractor's observation (table in ``GrainCartEnv``), clipped to [-1, 1]."""
+        s, tr = self.state, self.vehicles.tractor
+        th = s.tractor_theta
+        ex, ey = _to_frame(*self._observed_spout_error(), th)
+        xc, yc, xt, yt = s.gnss
+        rx, ry = _to_frame(xc - xt, yc - yt, th)
+        rel = s.combine_theta - th
+        k, p = self._spout_scale, self._pos_scale
+        obs = np.array(
+            [
+                ex * k,
+                ey * k,
+                s.hitch_rad / JACKKNIFE_RAD,
+                s.tractor_v / tr.max_speed,
+                s.tractor_omega / tr.max_yaw_rate,
+                s.combine_speed / tr.max_speed,
+                s.combine_yaw_rate / tr.max_yaw_rate,
+                rx * p,
+                ry * p,
+                math.sin(rel),
+                math.cos(rel),
+                *self._preview(th),
+                *self._grain(),
+                *self.action,
+            ],
+            dtype=np.float32,
+        )
+        return np.clip(obs, -1.0, 1.0, out=obs)
+
+    def combine_observation(self, speed_range: tuple[float, float]) -> np.ndarray:
+        """The combine's observation (table in ``GrainCartParallelEnv``), clipped to [-1, 1]."""
+        s, v = self.state, self.vehicles
+        th = s.combine_theta
+        ex, ey = _to_frame(*self._observed_spout_error(), th)
+        fx, fy = self.cart_error()
+        xc, yc, xt, yt = s.gnss
+        rx, ry = _to_frame(xt - xc, yt - yc, th)
+        rel = s.cart_theta - th
+        lo, hi = speed_range
+        trim = (s.speed_scale - 1.0) / ((1.0 - lo) if s.speed_scale < 1.0 else (hi - 1.0))
+        track = self.world.track
+        k, p = self._spout_scale, self._pos_scale
+        obs = np.array(
+            [
+                s.combine_speed / (MAX_SPEED_FACTOR * v.combine.max_speed),
+                s.combine_yaw_rate / v.tractor.max_yaw_rate,
+                trim,
+                ex * k,
+                ey * k,
+                fx * p,
+                fy * p,
+                math.sin(rel),
+                math.cos(rel),
+                rx * p,
+                ry * p,
+                s.min_clearance_m * p,
+                (s.tau - track.t_start) / (track.t_end - track.t_start),
+                *self._preview(th),
+                *self._grain(),
+            ],
+            dtype=np.float32,
+        )
+        return np.clip(obs, -1.0, 1.0, out=obs)
+
+    def reward_terms(self) -> dict[str, float]:
+        """The tractor's reward terms this step, each in [0, 1]:
+
+        spout_distance: spout-to-bin-centre distance / (4 spout radii), saturated at 1;
+        inside: 1 while the spout is over the bin; transfer, spill: grain moved into the
+        cart / spilled this step, per the auger's full step; collision: 1 on a new
+        contact; jackknife: 1 past ``JACKKNIFE_RAD``; clearance: 1 - clearance / margin
+        (margin = ``deviation_radius / 2``), clipped; control_effort: mean squared change
+        of the normalised action, / 4; violation: 1 if the steering or hitch limit is
+        exceeded.
+        """
+        s, v = self.state, self.vehicles
+        return {
+            "spout_distance": min(s.spout_to_cart_m * self._spout_scale, 1.0),
+            "inside": float(s.spout_inside),
+            "transfer": self._transfer,
+            "spill": self._spill,
+            "collision": float(self._new_contact),
+            "jackknife": float(self.end_reason == "jackknife"),
+            "clearance": min(max(1.0 - s.min_clearance_m / self._margin, 0.0), 1.0),
+            "control_effort": self._delta_action,
+            "violation": float(
+                abs(s.steer_rad) > v.tractor.max_steer or abs(s.hitch_rad) > v.max_hitch
+            ),
+        }
+
+    def combine_reward_terms(self, speed_range: tuple[float, float]) -> dict[str, float]:
+        """The combine's terms: the tractor's shared ones, and slowdown: how far below its
+        recorded speed it runs, 1 at the slowest trim."""
+        t = self.reward_terms()
+        terms = {k: t[k] for k in ("spout_distance", "inside", "transfer", "spill", "collision")}
+        terms["slowdown"] = max(0.0, 1.0 - self.state.speed_scale) / (1.0 - speed_range[0])
+        return terms
+
+    def info(self, terms: dict[str, float]) -> dict:
+        """The per-step info (same keys every step; see ``GrainCartEnv``)."""
+        s, v = self.state, self.vehicles
+        ex, ey = self.cart_error()
+        return {
+            "time_s": s.time_s,
+            "spout_to_cart_m": s.spout_to_cart_m,
+            "spout_inside_cart": s.spout_inside,
+            "unloading": s.unloading,
+            "harvested_kg": s.harvested_kg,
+            "tank_kg": s.tank_kg,
+            "cart_kg": s.cart_kg,
+            "transferred_kg": s.transferred_kg,
+            "spilled_kg": s.spilled_kg,
+            "collisions": s.collisions,
+            "min_clearance_m": s.min_clearance_m,
+            "steer_rad": s.steer_rad,
+            "hitch_rad": s.hitch_rad,
+            "steer_violation": abs(s.steer_rad) > v.tractor.max_steer,
+            "hitch_violation": abs(s.hitch_rad) > v.max_hitch,
+            "cart_error_x_m": ex,
+            "cart_error_y_m": ey,
+            "end_reason": self.end_reason,
+            "reward_terms": terms,
+            "episode_metrics": self.episode_metrics(),
+        }
+
+    def episode_metrics(self) -> dict:
+        """Summary of the episode so far (complete on its last step); the two ratios are
+        None until grain has moved or the auger has run."""
+        s, m = self.state, self._m
+        n = max(m["steps"], 1)
+        moved = s.transferred_kg + s.spilled_kg
+        return {
+            "steps": m["steps"],
+            "time_s": s.time_s,
+            "harvested_kg": s.harvested_kg,
+            "transferred_kg": s.transferred_kg,
+            "spilled_kg": s.spilled_kg,
+            "transfer_efficiency": s.transferred_kg / moved if moved > 0 else None,
+            "collisions": s.collisions,
+            "min_clearance_m": m["min_clearance_m"],
+            "spout_inside_frac": m["inside"] / n,
+            "spout_inside_frac_unloading": (
+                m["inside_unloading"] / m["unloading"] if m["unloading"] else None
+            ),
+            "mean_spout_to_cart_m": m["distance_sum"] / n,
+            "max_spout_to_cart_m": m["distance_max"],
+            "max_abs_hitch_rad": m["max_abs_hitch_rad"],
+            "max_abs_steer_rad": m["max_abs_steer_rad"],
+            "steer_violation_frac": m["steer_violations"] / n,
+            "hitch_violation_frac": m["hitch_violations"] / n,
+            "rms_cart_error_m": math.sqrt(m["cart_error_sq"] / n),
+            "max_cart_error_m": m["cart_error_max"],
+            "end_reason": self.end_reason,
+        }
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, mode: str | None, fps: float):
+        """The current frame: (H, W, 3) uint8 for "rgb_array", drawn in a window for
+        "human" (None), nothing for None."""
+        if mode is None:
+            return None
+        if self.state is None:
+            raise RuntimeError("render() called before reset()")
+        if self._renderer is None:
+            if mode == "rgb_array":
+                os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+            from graincart.envs.rendering import Renderer
+
+            self._renderer = Renderer(
+                self.vehicles, self.world.track, human=mode == "human", fps=fps
+            )
+        self._renderer.draw(self.state)
+        return self._renderer.rgb_array() if mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # pygame surfaces do not pickle; redrawn on demand
+        return state
+
+
+def tractor_observation_names(preview_points: int) -> list[str]:
+    """Names of the tractor observation entries, in order."""
+    return [
+        "spout_err_x",
+        "spout_err_y",
+        "hitch",
+        "tractor_speed",
+        "tractor_yaw_rate",
+        "combine_speed",
+        "combine_yaw_rate",
+        "combine_rel_x",
+        "combine_rel_y",
+        "combine_rel_sin",
+        "combine_rel_cos",
+        *_preview_names(preview_points),
+        *_GRAIN_NAMES,
+        "prev_action_speed",
+        "prev_action_turn",
+    ]
+
+
+def combine_observation_names(preview_points: int) -> list[str]:
+    """Names of the combine observation entries, in order."""
+    return [
+        "speed",
+        "yaw_rate",
+        "speed_trim",
+        "spout_err_x",
+        "spout_err_y",
+        "cart_error_x",
+        "cart_error_y",
+        "cart_rel_sin",
+        "cart_rel_cos",
+        "tractor_rel_x",
+        "tractor_rel_y",
+        "min_clearance",
+        "progress",
+        *_preview_names(preview_points),
+        *_GRAIN_NAMES,
+    ]
+
+
+_GRAIN_NAMES = ("tank_fill", "cart_fill", "unloading")
+
+
+def _preview_names(k: int) -> list[str]:
+    return [f"preview_{i}_{axis}" for i in range(1, k + 1) for axis in "xy"]

@@ -1,0 +1,1 @@
+"""Formation planners: flatness maps, formation optimisation and trajectory tracking."""

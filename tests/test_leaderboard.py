@@ -1,0 +1,242 @@
+"""Tests for graincart.bench.leaderboard: synthetic 3 policies x 3 scenarios x 5 seeds."""
+
+import random
+import re
+
+import numpy as np
+import pytest
+
+from graincart.bench.leaderboard import (
+    N_BOOT,
+    SCORE_METRIC,
+    LeaderboardError,
+    render_leaderboard,
+)
+from graincart.bench.metrics import METRICS
+from graincart.bench.results import ResultsError, build_result
+from graincart.bench.stats import bootstrap_ci, normalized_score, stratified_bootstrap_iqm
+
+POLICIES = {"planner": "planner", "ppo": "ppo", "residual": "residual"}
+SCENARIOS = ("headland_turn", "straight", "curve")
+SEEDS = range(5)
+TRANSFER_PCT = {"planner": 97.0, "ppo": 90.0, "residual": 98.0}
+
+
+def _metrics(rng, policy, unloaded=True):
+    metrics = {key: float(rng.uniform(0.0, 1.0)) for key in METRICS}
+    transferred_pct = min(100.0, TRANSFER_PCT[policy] + rng.normal(0.0, 1.5))
+    metrics.update(
+        transferred_pct=transferred_pct if unloaded else None,
+        spilled_pct=100.0 - transferred_pct if unloaded else None,
+        collisions=int(rng.integers(0, 3)),
+    )
+    return metrics
+
+
+def _run(policy, scenario, seed, episode, metrics, env_kwargs=None):
+    return build_result(
+        policy={"name": policy, "kind": POLICIES[policy], "path": None},
+        scenario={"name": scenario, "version": 1, "env_kwargs": env_kwargs or {"lane_m": 6.0}},
+        seed=seed,
+        episode=episode,
+        metrics=metrics,
+        compute={"planner_ms_per_step": 1.0, "policy_ms_per_step": None},
+        command=["graincart", "bench", "--policy", policy, "--scenario", scenario],
+    )
+
+
+def _synthetic_results():
+    """All runs; ppo has two episodes under seed 0, residual did not unload in one run."""
+    rng = np.random.default_rng(42)
+    results = []
+    for scenario in SCENARIOS:
+        for policy in POLICIES:
+            for seed in SEEDS:
+                unloaded = not (policy == "residual" and scenario == "curve" and seed == 3)
+                results.append(_run(policy, scenario, seed, 0, _metrics(rng, policy, unloaded)))
+                if policy == "ppo" and seed == 0:
+                    results.append(_run(policy, scenario, seed, 1, _metrics(rng, policy)))
+    return results
+
+
+@pytest.fixture(scope="module")
+def results():
+    return _synthetic_results()
+
+
+@pytest.fixture(scope="module")
+def leaderboard(results, tmp_path_factory):
+    path = render_leaderboard(results, tmp_path_factory.mktemp("board"))
+    return path, path.read_text(encoding="utf-8")
+
+
+def _seed_values(results, scenario, policy, metric):
+    """Per-seed means over episodes, seeds with no value left out (the documented rule)."""
+    by_seed = {}
+    for result in results:
+        if result["scenario"]["name"] == scenario and result["policy"]["name"] == policy:
+            value = result["metrics"][metric]
+            if value is not None:
+                by_seed.setdefault(result["seed"], []).append(value)
+    return np.array([np.mean(by_seed[seed]) for seed in sorted(by_seed)])
+
+
+def _section(markdown, heading):
+    """The markdown between ``## heading`` and the next ``## `` heading."""
+    start = markdown.index(f"## {heading}\n")
+    end = markdown.find("\n## ", start + 1)
+    return markdown[start : end if end > 0 else None]
+
+
+def _table(section):
+    """Rows of the section's first table as {first cell: {column header: cell}}."""
+    lines = [line for line in section.splitlines() if line.startswith("|")]
+    header = [cell.strip() for cell in lines[0].strip("|").split("|")]
+    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in lines[2:]]
+    return {row[0]: dict(zip(header, row, strict=True)) for row in rows}
+
+
+def _column(metric):
+    """A scenario table's column header: key, unit and better direction."""
+    arrow = "↑" if METRICS[metric].higher_is_better else "↓"
+    return f"{metric} [{METRICS[metric].unit}] {arrow}"
+
+
+def _interval(values, decimals):
+    mean, low, high = values
+    return f"{mean:.{decimals}f} [{low:.{decimals}f}, {high:.{decimals}f}]"
+
+
+def test_each_scenario_has_a_row_per_policy_baseline_first(leaderboard):
+    _, markdown = leaderboard
+    for scenario in SCENARIOS:
+        rows = _table(_section(markdown, f"Scenario `{scenario}`"))
+        assert list(rows) == ["`planner`", "`ppo`", "`residual`"]
+        assert rows["`ppo`"]["Seeds"] == "5"
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_scenario_cells_equal_the_bootstrap_ci_over_seeds(results, leaderboard, scenario):
+    _, markdown = leaderboard
+    rows = _table(_section(markdown, f"Scenario `{scenario}`"))
+    for policy in ("planner", "ppo"):
+        for metric, decimals in (("transferred_pct", 1), ("collisions", 2)):
+            expected = bootstrap_ci(_seed_values(results, scenario, policy, metric), n_boot=N_BOOT)
+            assert rows[f"`{policy}`"][_column(metric)] == _interval(expected, decimals)
+
+
+def test_seed_values_average_episodes_first(results):
+    two_episodes = [
+        r["metrics"]["transferred_pct"]
+        for r in results
+        if r["policy"]["name"] == "ppo" and r["scenario"]["name"] == "straight" and r["seed"] == 0
+    ]
+    assert len(two_episodes) == 2
+    assert _seed_values(results, "straight", "ppo", "transferred_pct")[0] == np.mean(two_episodes)
+
+
+def test_partly_undefined_metric_shows_the_seed_count(results, leaderboard):
+    _, markdown = leaderboard
+    cell = _table(_section(markdown, "Scenario `curve`"))["`residual`"][_column("transferred_pct")]
+    expected = bootstrap_ci(_seed_values(results, "curve", "residual", "transferred_pct"))
+    assert cell == f"{_interval(expected, 1)} (4/5)"
+
+
+def test_aggregate_equals_stratified_iqm_of_normalised_scores(results, leaderboard):
+    _, markdown = leaderboard
+    rows = _table(_section(markdown, "Aggregate"))
+    assert list(rows) == ["`planner`", "`ppo`", "`residual`"]
+    for policy in POLICIES:
+        scores = {}
+        for scenario in SCENARIOS:
+            baseline = _seed_values(results, scenario, "planner", SCORE_METRIC).mean()
+            scores[scenario] = [
+                normalized_score(value, baseline, higher_is_better=True)
+                for value in _seed_values(results, scenario, policy, SCORE_METRIC)
+            ]
+        expected = stratified_bootstrap_iqm(scores, n_boot=N_BOOT)
+        assert rows[f"`{policy}`"]["IQM [95% CI]"] == _interval(expected, 3)
+    assert rows["`residual`"]["Seeds"] == "14"
+
+
+def test_ppo_ranks_below_the_planner_as_generated(leaderboard):
+    _, markdown = leaderboard
+    rows = _table(_section(markdown, "Aggregate"))
+    ppo_high = float(re.search(r", ([\d.]+)\]", rows["`ppo`"]["IQM [95% CI]"]).group(1))
+    assert ppo_high < 1.0
+
+
+def test_reproduce_commands_come_from_the_results(leaderboard):
+    _, markdown = leaderboard
+    section = _section(markdown, "Scenario `straight`")
+    assert "- `ppo`:\n  - `graincart bench --policy ppo --scenario straight`" in section
+
+
+def test_charts_are_written_and_referenced_by_relative_path(leaderboard):
+    path, markdown = leaderboard
+    references = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", markdown)
+    assert len(references) == 1 + len(SCENARIOS)
+    for reference in references:
+        assert not reference.startswith("/")
+        assert (path.parent / reference).read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+
+
+def test_rendering_is_deterministic_and_independent_of_result_order(results, leaderboard, tmp_path):
+    _, markdown = leaderboard
+    shuffled = list(results)
+    random.Random(0).shuffle(shuffled)
+    assert render_leaderboard(shuffled, tmp_path).read_bytes() == markdown.encode("utf-8")
+
+
+def test_missing_baseline_policy_is_an_error(results, tmp_path):
+    with pytest.raises(LeaderboardError, match="baseline policy 'mpc' has no results"):
+        render_leaderboard(results, tmp_path, baseline_policy="mpc")
+    without_planner_on_curve = [
+        r
+        for r in results
+        if not (r["policy"]["name"] == "planner" and r["scenario"]["name"] == "curve")
+    ]
+    with pytest.raises(LeaderboardError, match=r"scenario\(s\) \['curve'\]"):
+        render_leaderboard(without_planner_on_curve, tmp_path)
+    assert not (tmp_path / "LEADERBOARD.md").exists()
+
+
+def test_zero_baseline_score_is_an_error(tmp_path):
+    metrics = dict(_metrics(np.random.default_rng(0), "planner"), transferred_pct=0.0)
+    with pytest.raises(LeaderboardError, match="'straight'.*baseline of 0"):
+        render_leaderboard([_run("planner", "straight", 0, 0, metrics)], tmp_path)
+
+
+def test_inconsistent_scenario_kwargs_are_an_error(results, tmp_path):
+    metrics = _metrics(np.random.default_rng(0), "ppo")
+    odd = _run("ppo", "straight", 99, 0, metrics, env_kwargs={"lane_m": 9.0})
+    with pytest.raises(LeaderboardError, match=r"results\[\d+\]: scenario 'straight'"):
+        render_leaderboard([*results, odd], tmp_path)
+
+
+def test_empty_or_invalid_results_are_errors(results, tmp_path):
+    with pytest.raises(LeaderboardError, match="no results"):
+        render_leaderboard([], tmp_path)
+    invalid = dict(results[0], seed=-1)
+    with pytest.raises(ResultsError, match=r"results\[0\]: field 'seed'"):
+        render_leaderboard([invalid], tmp_path)
+
+
+def test_duplicate_runs_are_an_error(results, tmp_path):
+    with pytest.raises(LeaderboardError, match=r"results\[\d+\]: duplicates .* of results\[0\]"):
+        render_leaderboard([*results, results[0]], tmp_path)
+
+
+def test_policy_without_any_score_is_listed_as_not_available(tmp_path):
+    rng = np.random.default_rng(3)
+    results = [
+        _run(policy, "straight", seed, 0, _metrics(rng, policy, unloaded=policy == "planner"))
+        for policy in ("planner", "ppo")
+        for seed in SEEDS
+    ]
+    markdown = render_leaderboard(results, tmp_path).read_text(encoding="utf-8")
+    aggregate = _table(_section(markdown, "Aggregate"))["`ppo`"]
+    assert (aggregate["Scenarios"], aggregate["IQM [95% CI]"]) == ("0", "n/a")
+    scenario = _table(_section(markdown, "Scenario `straight`"))["`ppo`"]
+    assert scenario[_column("transferred_pct")] == "n/a"
+    assert scenario[_column("collisions")] != "n/a"
