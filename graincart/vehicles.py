@@ -416,6 +416,7 @@ def full_scale(**changes) -> VehicleSet:
         tractor_model="car",
         mount="kingpin",
         deviation_radius=2.0,
+        clearance_margin=0.1,
         sources=_FULL_SCALE_SOURCES,
     )
     return vs.with_(**changes) if changes else vs
@@ -436,6 +437,7 @@ def lab(**changes) -> VehicleSet:
         tractor_model="diff",
         mount="kingpin",
         deviation_radius=fs.deviation_radius * s,
+        clearance_margin=fs.clearance_margin * s,
         sources={"all": "full-scale preset scaled to 10 % as the paper's robots were"},
     )
     return vs.with_(**changes) if changes else vs

@@ -74,24 +74,22 @@ def test_steady_turn_matches_the_no_slip_kinematics(preset_name, model, mount):
     assert s.tractor_v == pytest.approx(v, rel=1e-3)
 
 
-def _cart_side_slip(world: World) -> float:
-    """Sideways speed of the cart axle [m/s]."""
-    body = world._cart
-    vx, vy = body.velocity_at_world_point(body.position)
-    return abs(-math.sin(body.angle) * vx + math.cos(body.angle) * vy)
-
-
-def test_side_friction_is_bounded_so_a_sharp_turn_slides_when_grip_is_low():
-    slips = {}
-    for wheel_slip in (0.0, 0.95):
-        world = make(straight(speed=3.0), model="diff", wheel_slip=wheel_slip)
-        worst = 0.0
-        for _ in range(40):
-            world.step(8.0, 0.8)
-            worst = max(worst, _cart_side_slip(world))
-        slips[wheel_slip] = worst
-    assert slips[0.0] < 0.05
-    assert slips[0.95] > 10 * max(slips[0.0], 0.01)
+def test_side_friction_is_bounded_so_a_fast_turn_slides_when_grip_is_low():
+    """Side-slip angle of the cart axle (its displacement against its mid-step heading)."""
+    slip = {}
+    for wheel_slip in (0.0, 0.9):
+        world = make(straight(speed=3.0), wheel_slip=wheel_slip)
+        angles = []
+        for _ in range(60):
+            (x0, y0), t0 = world._cart.position, world._cart.angle
+            world.step(5.0, 0.3)
+            (x1, y1), t1 = world._cart.position, world._cart.angle
+            mid = 0.5 * (t0 + t1)
+            lateral = -math.sin(mid) * (x1 - x0) + math.cos(mid) * (y1 - y0)
+            angles.append(abs(lateral) / math.hypot(x1 - x0, y1 - y0))
+        slip[wheel_slip] = max(angles)
+    assert slip[0.0] < 0.03
+    assert slip[0.9] > 0.2
 
 
 def test_drive_is_traction_limited():
@@ -161,26 +159,26 @@ def test_harvest_is_yield_times_header_width_times_distance():
 
 def test_auger_waits_for_its_start_and_stops_when_the_tank_is_empty():
     world = make(straight(speed=2.0), initial_tank_fill=0.2, unload_start_s=3.0)
-    c = world.vehicles.combine
-    steps_before = round(3.0 / world.control_dt) - 1
-    for _ in range(steps_before):
+    initial = world.tank_kg
+    for _ in range(round(3.0 / world.control_dt) - 1):
         world.step(2.0, 0.0)
     assert world.transferred_kg == 0.0 and not world.state().unloading
-    for _ in range(steps_before + 1, 400):
+    for _ in range(300):
         world.step(2.0, 0.0)
     s = world.state()
     assert not s.unloading
-    unload_time = 0.2 * c.tank_capacity_kg / c.unload_rate_kg_s
-    assert s.transferred_kg > 0.2 * c.tank_capacity_kg  # includes grain harvested meanwhile
-    assert s.tank_kg > 0  # refilling after the auger stopped
-    assert unload_time < 400 * world.control_dt
+    assert s.transferred_kg > initial  # with what was harvested while unloading
+    for _ in range(10):
+        world.step(2.0, 0.0)
+    assert world.transferred_kg == s.transferred_kg
+    assert world.tank_kg > s.tank_kg > 0.0  # refilling, not unloading again
 
 
 def test_auger_stops_when_the_cart_is_full_and_the_cart_gets_heavier():
     vehicles = preset("full-scale").with_(cart={"capacity_kg": 1000.0})
     world = World(vehicles, straight(), start_perturbation=0.0, unload_start_s=0.0)
     world.reset(0)
-    for _ in range(100):
+    for _ in range(150):
         world.step(2.0, 0.0)
     s = world.state()
     assert s.cart_kg == pytest.approx(1000.0, rel=1e-9)
@@ -189,11 +187,11 @@ def test_auger_stops_when_the_cart_is_full_and_the_cart_gets_heavier():
 
 
 def test_tractor_driven_into_the_combine_counts_a_collision():
-    world = make(straight(speed=2.0), offset=(-2.0, 5.0))
+    world = make(straight(speed=2.0), offset=(-2.0, 6.0))
     clearance = world.state().min_clearance_m
     for _ in range(60):
         world.step(3.0, -world.vehicles.tractor.max_steer)
-        if world.collisions:
+        if world.state().collisions:
             break
     s = world.state()
     assert clearance > 0
@@ -226,7 +224,9 @@ def test_clearance_is_the_polygon_distance():
     while checked < 20:
         poses = [(rng.uniform(-15, 15), rng.uniform(-15, 15), rng.uniform(-3, 3)) for _ in "ctk"]
         combine = [placed(outline[k], poses[0]) for k in ("body", "header")]
-        moving = [placed(outline[k], p) for k, p in zip(("tractor", "cart"), poses[1:])]
+        moving = [
+            placed(outline[k], p) for k, p in zip(("tractor", "cart"), poses[1:], strict=True)
+        ]
         gap = clearance(*poses)
         if gap <= 0.05:  # overlaps are only bounded (deepest corner), not measured here
             continue
@@ -261,8 +261,9 @@ def test_start_perturbation_keeps_the_vehicles_apart():
 def test_too_fast_or_too_tight_tracks_are_rejected_with_the_time():
     with pytest.raises(WorldError, match=r"speed .* at t=.* exceeds"):
         World(preset("full-scale"), straight(speed=6.0))
-    t = np.arange(0.0, 30.0, 0.5)
-    circle = Trajectory.from_samples(t, np.c_[2.0 * np.cos(t), 2.0 * np.sin(t)])
+    t = np.arange(0.0, 40.0, 0.1)
+    circle = Trajectory.from_samples(t, np.c_[2.0 * np.cos(0.5 * t), 2.0 * np.sin(0.5 * t)])
+    circle = circle.window(5.0, 35.0)  # without the fit's end effects
     with pytest.raises(WorldError, match=r"radius 2.* at t=.*tighter than a combine"):
         World(preset("full-scale"), circle)
 
@@ -280,7 +281,7 @@ def test_too_fast_or_too_tight_tracks_are_rejected_with_the_time():
         ({"wheel_slip": 1.0}, "wheel_slip"),
         ({"start_perturbation": -0.1}, "start_perturbation"),
         ({"offset": (1.0,)}, "offset"),
-        ({"offset": (-2.0, 4.0)}, "tractor or cart"),
+        ({"offset": (-2.0, 5.2)}, "tractor or cart"),
     ],
 )
 def test_bad_parameters_name_themselves(kwargs, match):

@@ -27,6 +27,7 @@ AUGER = (90, 90, 90)
 OUTLINE = (25, 25, 25)
 TEXT = (20, 20, 20)
 SPOUT = {"transfer": (40, 160, 40), "spill": (210, 30, 30), "idle": (25, 25, 25)}
+_HEADLESS_DRIVERS = ("dummy", "offscreen")
 VIEW_REACHES = 6.0
 """The view spans this many auger reaches (|combine.spout_y|), about 40 m full-scale."""
 
@@ -85,8 +86,11 @@ class Renderer:
         if human:
             try:
                 pygame.display.init()
+                if pygame.display.get_driver() in _HEADLESS_DRIVERS:
+                    raise pygame.error(f"SDL video driver {pygame.display.get_driver()!r}")
                 self.window = pygame.display.set_mode(size)
             except pygame.error as exc:
+                pygame.display.quit()
                 raise RuntimeError(
                     f"render_mode='human' needs a display ({exc}); use render_mode='rgb_array'"
                 ) from exc

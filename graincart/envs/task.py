@@ -122,14 +122,9 @@ class Scenario:
             raise ValueError("pass_index selects a pass of a real track: give track= too")
         if self.track is not None and self.trajectory != "finishing-pass":
             raise ValueError("give either trajectory= or track=, not both")
-        if isinstance(self.trajectory, str) and self.trajectory not in TRAJECTORIES:
+        if not (isinstance(self.trajectory, Trajectory) or self.trajectory in TRAJECTORIES):
             raise ValueError(
                 f"trajectory={self.trajectory!r}: expected one of {TRAJECTORIES} or a Trajectory"
-            )
-        if not isinstance(self.trajectory, str | Trajectory):
-            raise ValueError(
-                f"trajectory must be a name in {TRAJECTORIES} or a Trajectory, "
-                f"got {type(self.trajectory).__name__}"
             )
 
     def vehicle_set(self) -> VehicleSet:
@@ -523,7 +518,9 @@ class FormationTask:
         if self.state is None:
             raise RuntimeError("render() called before reset()")
         if self._renderer is None:
-            if mode == "rgb_array":
+            if mode == "rgb_array" and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):
                 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
             from graincart.envs.rendering import Renderer
 

@@ -42,6 +42,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 import pymunk
@@ -286,18 +287,19 @@ class _Clearance:
     """Signed gap between the tractor/cart rectangles and the combine's body and header.
 
     Each rectangle is axis-aligned in its own body frame, and the gap between two convex
-    polygons is attained at a vertex of one of them: every corner is tested against the
-    other vehicle's rectangles in that vehicle's frame. Overlaps give minus the deepest
-    corner's penetration.
+    polygons is attained at a vertex of one of them: each pair's corners are tested
+    against the other's rectangle in that one's frame. Pairs are taken nearest first by a
+    lower bound (centre to rectangle minus the half diagonal) and skipped once it exceeds
+    the best gap. Overlaps give minus the deepest corner's penetration.
     """
 
     def __init__(self, vehicles: VehicleSet):
         co = vehicles.combine.outline()
-        fixed = (co["body"], co["header"])
-        self._boxes = tuple(_box(r) for r in fixed)
-        self._corners = tuple(map(tuple, np.concatenate(fixed).tolist()))
+        self._fixed = tuple(
+            (tuple(map(tuple, r.tolist())), _box(r)) for r in (co["body"], co["header"])
+        )
         self._moving = tuple(
-            (tuple(map(tuple, r.tolist())), (_box(r),))
+            (tuple(map(tuple, r.tolist())), _box(r), math.hypot(*_box(r)[2:]))
             for r in (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
         )
 
@@ -305,13 +307,27 @@ class _Clearance:
         """Smallest gap [m] given (x, y, theta) of each vehicle."""
         xc, yc, tc = combine
         cc, sc = math.cos(tc), math.sin(tc)
-        best = math.inf
-        for (x, y, t), (corners, box) in zip((tractor, cart), self._moving, strict=True):
+        pairs = []
+        for (x, y, t), (corners, box, radius) in zip((tractor, cart), self._moving, strict=True):
             c, s = math.cos(t), math.sin(t)
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
-            best = _gap(corners, cr, sr, cc * dx + sc * dy, sc * -dx + cc * dy, self._boxes, best)
-            best = _gap(self._corners, cr, -sr, -(c * dx + s * dy), s * dx - c * dy, box, best)
+            tx, ty = cc * dx + sc * dy, cc * dy - sc * dx  # its origin in the combine frame
+            back = (cr, -sr, -(c * dx + s * dy), s * dx - c * dy)  # combine origin in its frame
+            mx = cr * box[0] - sr * box[1] + tx
+            my = sr * box[0] + cr * box[1] + ty
+            for f_corners, f_box in self._fixed:
+                ex = abs(mx - f_box[0]) - f_box[2]
+                ey = abs(my - f_box[1]) - f_box[3]
+                bound = math.hypot(max(ex, 0.0), max(ey, 0.0)) - radius
+                pairs.append((bound, corners, (cr, sr, tx, ty), f_box, f_corners, back, box))
+        pairs.sort(key=itemgetter(0))
+        best = math.inf
+        for bound, corners, there, f_box, f_corners, back, box in pairs:
+            if bound >= best:
+                break
+            best = _gap(corners, *there, (f_box,), best)
+            best = _gap(f_corners, *back, (box,), best)
         return best
 
 
@@ -508,7 +524,6 @@ class World:
             body.velocity = (speed * math.cos(th), speed * math.sin(th))
         self._tr, self._ka = _read(self._tractor), _read(self._cart)
         self._place_combine(self.h)
-        self._space.reindex_shapes_for_body(self._combine)
         self._command = (speed, 0.0)
         self._queue = deque([self._command] * self.delay_steps)
         self._measure()
@@ -541,13 +556,11 @@ class World:
         """
         if self._space is None:
             raise RuntimeError("World.step() called before World.reset()")
-        if not (math.isfinite(speed) and math.isfinite(turn) and speed_scale >= 0.0):
+        if not (math.isfinite(speed + turn + speed_scale) and speed_scale >= 0.0):
             raise ValueError(
-                "World.step: speed and turn must be finite and speed_scale >= 0, got "
-                f"speed={speed}, turn={turn}, speed_scale={speed_scale}"
+                "World.step: speed and turn must be finite and speed_scale finite and >= 0, "
+                f"got speed={speed}, turn={turn}, speed_scale={speed_scale}"
             )
-        if not math.isfinite(speed_scale):
-            raise ValueError(f"World.step: speed_scale must be finite, got {speed_scale}")
         command = (
             min(max(speed, 0.0), self.vehicles.tractor.max_speed),
             _clip(turn, self._turn_limit),
@@ -685,11 +698,6 @@ class World:
         if self.gnss_noise > 0.0:
             fix = tuple((np.asarray(fix) + self.rng.normal(0.0, self.gnss_noise, 4)).tolist())
         self._gnss = fix
-
-    @property
-    def collisions(self) -> int:
-        """Contact begins between vehicle shapes since reset."""
-        return self._contacts.begins
 
     def state(self) -> WorldState:
         """The true state after the last step (see :class:`WorldState`)."""

@@ -1,0 +1,717 @@
+"""Formation planner: the minimax problem of eq. 13, solved with CasADi (or scipy SLSQP).
+
+The cart's nominal path is the combine path offset by (dx, dy) in the combine frame
+(eqs 6-7); a polynomial deviation (Delta_x, Delta_y) within radius R (eqs 8-9) is chosen
+to minimise the largest deviation subject to every constraint eq. 13 lists, at every
+sample of the window:
+
+* ``deviation``: Delta_x^2 + Delta_y^2 <= R^2;
+* ``steer``: |psi| <= max_steer, with psi = atan(l kappa_tractor) (eq. 21 / eq. 29);
+* ``hitch``: |beta| <= max_hitch, as cos(beta) >= cos(max_hitch);
+* ``collision``: |c_i - c_j| >= d_ij = r_i + r_j + margin for tractor/cart circles i and
+  combine circles j (fig. 3a);
+* ``spout``: the spout within ``cart.spout_radius`` of the bin centre (auger over cart);
+* ``progress``: the cart moves forward along the combine (no cusp, keeps eq. 25 regular).
+
+**Parameterisation.** Everything is a function of the combine's arc length sigma, so the
+plan is purely geometric and a stopping combine is harmless (see
+:mod:`graincart.planners.flatness`); the polynomials run in tau = (sigma - sigma_0) / W on
+[0, 1], W the window length. Time enters only when a plan is evaluated.
+
+**Solvers.** ``"casadi"``: the problem is built once per shape (points, order, fixed
+coefficients) as a CasADi SX graph with the combine samples as parameters, and solved
+with ``sqpmethod`` + qpOASES, warm-started. ``"slsqp"``: the same formulation evaluated
+with numpy (the same jet code) and scipy's SLSQP with finite-difference Jacobians, the
+nearest Python analogue of the paper's CFSQP. Collision pairs enter through ``slots``: the
+``collision_slots`` closest pairs at each sample are constraints; after a solve every pair
+is checked and violated ones are added, so no pair is missed.
+
+**Field-length tracks** are planned in receding windows of ``window_m`` metres that
+advance by ``commit_m``; each new window's first ``continuity + 1`` coefficients per axis
+are fixed to continue the previous deviation (value and ``continuity`` derivatives).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from math import comb
+from typing import Literal
+
+import numpy as np
+
+from graincart.field.trajectory import Trajectory
+from graincart.planners import flatness as F
+from graincart.planners import jets as J
+from graincart.vehicles import VehicleSet, check_offset
+
+SolverName = Literal["casadi", "slsqp"]
+CONSTRAINTS = ("deviation", "steer", "hitch", "collision", "spout", "progress")
+
+
+class PlannerError(ValueError):
+    """Bad planner input; the message names the parameter."""
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Formation-optimisation settings.
+
+    Attributes:
+        order: polynomial degree of Delta_x and Delta_y (the paper: 4).
+        fixed_start: leading coefficients per axis fixed to 0 in the first window
+            (the paper's 8-parameter problem has a0 = b0 = 0: ``fixed_start=1``).
+        n_points: samples per window (the paper: 100).
+        window_m: window length along the combine path [m]; None plans one window.
+        commit_m: how far a window advances [m] (default: half the window).
+        continuity: derivatives of the deviation kept continuous across windows.
+        collision_slots: closest circle pairs constrained per sample (more are added when
+            a solution violates a pair).
+        solver: ``"casadi"`` or ``"slsqp"``.
+        min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
+        max_iter: SQP iteration limit.
+        tol: feasibility tolerance of the final check, in constraint units.
+    """
+
+    order: int = 4
+    fixed_start: int = 0
+    n_points: int = 100
+    window_m: float | None = None
+    commit_m: float | None = None
+    continuity: int = 2
+    collision_slots: int = 6
+    solver: SolverName = "casadi"
+    min_progress: float = 0.2
+    max_iter: int = 50
+    tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.order < 1:
+            raise PlannerError(f"PlannerConfig.order={self.order} must be >= 1")
+        if not 0 <= self.fixed_start <= self.order:
+            raise PlannerError(f"PlannerConfig.fixed_start={self.fixed_start} not in [0, order]")
+        if not 0 <= self.continuity < self.order:
+            raise PlannerError(f"PlannerConfig.continuity={self.continuity} not in [0, order)")
+        if self.n_points < 5:
+            raise PlannerError(f"PlannerConfig.n_points={self.n_points} must be >= 5")
+        if self.collision_slots < 1:
+            raise PlannerError("PlannerConfig.collision_slots must be >= 1")
+        if self.solver not in ("casadi", "slsqp"):
+            raise PlannerError(f"PlannerConfig.solver={self.solver!r}: 'casadi' or 'slsqp'")
+        for name in ("window_m", "commit_m"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise PlannerError(f"PlannerConfig.{name}={value} must be positive")
+
+    @property
+    def n_coeffs(self) -> int:
+        return self.order + 1
+
+
+# --------------------------------------------------------------------------------------
+# The formulation, written once for numpy and CasADi
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WindowSamples:
+    """Combine samples of one window: sigma grid [m], tau in [0, 1], path jets (order 4)."""
+
+    sigma: np.ndarray
+    tau: np.ndarray
+    length: float
+    combine: tuple  # planar jet, arrays (N,)
+
+    @classmethod
+    def from_trajectory(cls, traj: Trajectory, s0: float, s1: float, n: int) -> WindowSamples:
+        sigma = np.linspace(s0, s1, n)
+        jet = J.from_stack(traj.path_derivatives(sigma, order=4))
+        return cls(sigma=sigma, tau=(sigma - s0) / (s1 - s0), length=s1 - s0, combine=jet)
+
+
+def _circle_groups(vehicles: VehicleSet):
+    movers = [("tractor", c) for c in vehicles.tractor.collision_circles()]
+    movers += [("cart", c) for c in vehicles.cart.collision_circles()]
+    return movers, list(vehicles.combine.collision_circles())
+
+
+def formation_terms(
+    coeffs, samples: WindowSamples, vehicles: VehicleSet, offset, min_progress: float, slots=None
+):
+    """Constraint terms of eq. 13 for deviation coefficients ``coeffs`` (a0..an, b0..bn).
+
+    Works with floats (numpy) or CasADi symbols. ``slots`` is a dict of (N, K) arrays
+    ``mover`` (0 tractor, 1 cart), ``ox, oy`` (mover circle centre, body frame), ``cx, cy``
+    (combine circle centre) and ``d`` (required distance); None skips collisions. Returns a
+    dict of per-sample terms, each feasible when <= 0, plus ``dev_sq``.
+    """
+    n1 = len(coeffs) // 2
+    dx, dy = offset
+    qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=3)
+    qy = J.polynomial(coeffs[n1:], samples.tau, samples.length, n=3)
+    dev_sq = qx[0] ** 2 + qy[0] ** 2
+    qx[0] = qx[0] + dx
+    qy[0] = qy[0] + dy
+    c = samples.combine
+    cart, e_c = F.cart_from_leader(c, qx, qy)  # order 3
+    tractor, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)  # order 2
+    e_p = J.unit_tangent(tractor)  # order 1
+    v = J.pderivative(tractor)
+    speed_sq = v[0][0] ** 2 + v[1][0] ** 2
+    cross = v[0][0] * v[1][1] - v[1][0] * v[0][1]
+    tan_max = math.tan(vehicles.tractor.max_steer)
+    curv_term = vehicles.tractor.wheelbase * cross / (speed_sq * J.sqrt(speed_sq))
+    cos_hitch = e_p[0][0] * e_t[0][0] + e_p[1][0] * e_t[1][0]
+    ex, ey = e_c[0][0], e_c[1][0]
+    spx = c[0][0] + vehicles.combine.spout_x * ex - vehicles.combine.spout_y * ey
+    spy = c[1][0] + vehicles.combine.spout_x * ey + vehicles.combine.spout_y * ex
+    bcx = cart[0][0] + vehicles.cart.bin_center_x * e_t[0][0]
+    bcy = cart[1][0] + vehicles.cart.bin_center_x * e_t[1][0]
+    terms = {
+        "dev_sq": dev_sq,
+        "deviation": dev_sq - vehicles.deviation_radius**2,
+        "steer_hi": curv_term - tan_max,
+        "steer_lo": -curv_term - tan_max,
+        "hitch": math.cos(vehicles.max_hitch) - cos_hitch,
+        "spout": (spx - bcx) ** 2 + (spy - bcy) ** 2 - vehicles.cart.spout_radius**2,
+        "progress": min_progress - (cart[0][1] * ex + cart[1][1] * ey),
+    }
+    if slots is not None:
+        terms["collision"] = _slot_terms(slots, tractor, e_p, cart, e_t, c, e_c)
+    return terms
+
+
+def _slot_terms(slots, tractor, e_p, cart, e_t, c, e_c):
+    """d^2 - |c_i - c_j|^2 for each (sample, slot); columns are slots."""
+    out = []
+    for k in range(slots["d"].shape[1]):
+        m = slots["mover"][:, k]
+        ox, oy = slots["ox"][:, k], slots["oy"][:, k]
+        px = (1 - m) * tractor[0][0] + m * cart[0][0]
+        py = (1 - m) * tractor[1][0] + m * cart[1][0]
+        hx = (1 - m) * e_p[0][0] + m * e_t[0][0]
+        hy = (1 - m) * e_p[1][0] + m * e_t[1][0]
+        ax, ay = px + ox * hx - oy * hy, py + ox * hy + oy * hx
+        cx, cy = slots["cx"][:, k], slots["cy"][:, k]
+        bx = c[0][0] + cx * e_c[0][0] - cy * e_c[1][0]
+        by = c[1][0] + cx * e_c[1][0] + cy * e_c[0][0]
+        out.append(slots["d"][:, k] ** 2 - ((ax - bx) ** 2 + (ay - by) ** 2))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Numeric evaluation of a deviation (numpy): positions, headings, all circle pairs
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Numeric formation poses at samples: (N, 2) points and (N,) headings."""
+
+    combine: np.ndarray
+    combine_heading: np.ndarray
+    cart: np.ndarray
+    cart_heading: np.ndarray
+    tractor: np.ndarray
+    tractor_heading: np.ndarray
+
+
+def formation_poses(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> Poses:
+    """Poses of the three vehicles for deviation ``coeffs`` (numpy)."""
+    n1 = len(coeffs) // 2
+    qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=2)
+    qy = J.polynomial(coeffs[n1:], samples.tau, samples.length, n=2)
+    qx[0] = qx[0] + offset[0]
+    qy[0] = qy[0] + offset[1]
+    cart, e_c = F.cart_from_leader(samples.combine, qx, qy)
+    tractor, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)
+    return Poses(
+        combine=np.stack([samples.combine[0][0], samples.combine[1][0]], axis=1),
+        combine_heading=np.asarray(J.heading(samples.combine)),
+        cart=np.stack([cart[0][0], cart[1][0]], axis=1),
+        cart_heading=np.arctan2(e_t[1][0], e_t[0][0]),
+        tractor=np.stack([tractor[0][0], tractor[1][0]], axis=1),
+        tractor_heading=np.asarray(J.heading(tractor)),
+    )
+
+
+def _world_circles(points, headings, circles):
+    """(N, M, 2) centres and (M,) radii of body-frame ``circles`` on poses."""
+    off = np.array([[c.x, c.y] for c in circles])
+    ch, sh = np.cos(headings)[:, None], np.sin(headings)[:, None]
+    x = points[:, None, 0] + off[None, :, 0] * ch - off[None, :, 1] * sh
+    y = points[:, None, 1] + off[None, :, 0] * sh + off[None, :, 1] * ch
+    return np.stack([x, y], axis=-1), np.array([c.r for c in circles])
+
+
+def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[np.ndarray, list]:
+    """Clearance minus ``margin`` for every (mover circle, combine circle) pair: (N, P) [m].
+
+    Negative (with margin 0) means the circles overlap: a collision. Also returns the pair list
+    [(mover name, mover circle, combine circle)].
+    """
+    movers, combine = _circle_groups(vehicles)
+    cc, cr = _world_circles(poses.combine, poses.combine_heading, combine)
+    gaps, pairs = [], []
+    for name, group in (("tractor", poses.tractor), ("cart", poses.cart)):
+        heading = poses.tractor_heading if name == "tractor" else poses.cart_heading
+        mine = [c for n, c in movers if n == name]
+        mc, mr = _world_circles(group, heading, mine)
+        dist = np.linalg.norm(mc[:, :, None, :] - cc[:, None, :, :], axis=-1)
+        gap = dist - mr[None, :, None] - cr[None, None, :] - margin
+        gaps.append(gap.reshape(len(group), -1))
+        pairs += [(name, a, b) for a in mine for b in combine]
+    return np.concatenate(gaps, axis=1), pairs
+
+
+def slots_from_gaps(gaps: np.ndarray, pairs: list, k: int, margin: float) -> dict:
+    """Slot arrays (N, k) holding the ``k`` smallest-gap circle pairs at each sample."""
+    pick = np.argsort(gaps, axis=1, kind="stable")[:, :k]
+    table = np.array(
+        [
+            (0.0 if n == "tractor" else 1.0, a.x, a.y, b.x, b.y, a.r + b.r + margin)
+            for n, a, b in pairs
+        ]
+    )
+    sel = table[pick]
+    return {key: sel[..., i] for i, key in enumerate(SLOT_KEYS)}
+
+
+SLOT_KEYS = ("mover", "ox", "oy", "cx", "cy", "d")
+
+
+# --------------------------------------------------------------------------------------
+# Solvers
+# --------------------------------------------------------------------------------------
+
+
+def _stack_terms(terms: dict, backend) -> object:
+    """All inequality terms (<= 0) in a fixed order, for one backend."""
+    parts = [terms[k] for k in _G_ORDER] + list(terms.get("collision", []))
+    return backend(parts)
+
+
+_G_ORDER = ("deviation", "steer_hi", "steer_lo", "hitch", "spout", "progress")
+
+
+@dataclass
+class _Problem:
+    """One window's numeric data for a solver call."""
+
+    samples: WindowSamples
+    fixed: np.ndarray  # (2, n_fixed) leading coefficients of a and b
+    slots: dict
+    x0: np.ndarray  # free coefficients, a then b
+
+
+def _split(x_free, fixed, n_coeffs):
+    nf = fixed.shape[1]
+    nfree = n_coeffs - nf
+    a = [fixed[0, i] for i in range(nf)] + [x_free[i] for i in range(nfree)]
+    b = [fixed[1, i] for i in range(nf)] + [x_free[nfree + i] for i in range(nfree)]
+    return a + b
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout (qpOASES prints a licence banner on first use)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+class CasadiSolver:
+    """Eq. 13 as a CasADi NLP, built once per (points, fixed coefficients) and reused."""
+
+    def __init__(self, vehicles: VehicleSet, offset, config: PlannerConfig):
+        self.vehicles, self.offset, self.config = vehicles, offset, config
+        self._solvers: dict[int, tuple] = {}
+
+    def _build(self, n_fixed: int):
+        import casadi as ca
+
+        cfg = self.config
+        n, k, nc = cfg.n_points, cfg.collision_slots, cfg.n_coeffs
+        nfree = nc - n_fixed
+        x = ca.SX.sym("x", 2 * nfree + 1)
+        jet = ca.SX.sym("jet", n, 10)
+        fixed = ca.SX.sym("fixed", 2, max(n_fixed, 1))
+        length = ca.SX.sym("L")
+        slot = ca.SX.sym("slots", n, len(SLOT_KEYS) * k)
+        combine = ([jet[:, i] for i in range(5)], [jet[:, 5 + i] for i in range(5)])
+        samples = WindowSamples(None, np.linspace(0.0, 1.0, n), length, combine)
+        slots = {key: slot[:, i * k : (i + 1) * k] for i, key in enumerate(SLOT_KEYS)}
+        coeffs = _split(x, fixed[:, :n_fixed] if n_fixed else np.zeros((2, 0)), nc)
+        terms = formation_terms(
+            coeffs, samples, self.vehicles, self.offset, cfg.min_progress, slots
+        )
+        z = x[-1]
+        g = ca.vertcat(terms["dev_sq"] - z, _stack_terms(terms, lambda p: ca.vertcat(*p)))
+        p = ca.vertcat(ca.vec(jet), ca.vec(fixed), length, ca.vec(slot))
+        opts = {
+            "qpsol": "qpoases",
+            "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+            "print_time": False,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "max_iter": cfg.max_iter,
+            "error_on_fail": False,
+        }
+        solver = ca.nlpsol(
+            f"formation{n_fixed}", "sqpmethod", {"x": x, "p": p, "f": z, "g": g}, opts
+        )
+        return solver, g.numel()
+
+    def solve(self, prob: _Problem) -> tuple[np.ndarray, float, str]:
+        """Free coefficients, objective (max dev^2) and solver status."""
+        n_fixed = prob.fixed.shape[1]
+        if n_fixed not in self._solvers:
+            self._solvers[n_fixed] = self._build(n_fixed)
+        solver, _ = self._solvers[n_fixed]
+        jet = np.column_stack(prob.samples.combine[0] + prob.samples.combine[1])
+        fixed = prob.fixed if n_fixed else np.zeros((2, 1))
+        slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])
+        p = np.concatenate(
+            [
+                jet.ravel(order="F"),
+                fixed.ravel(order="F"),
+                [prob.samples.length],
+                slot.ravel(order="F"),
+            ]
+        )
+        x0 = np.append(prob.x0, self.vehicles.deviation_radius**2)
+        with _quiet_stdout():
+            sol = solver(x0=x0, p=p, ubg=0.0, lbg=-np.inf)
+        xs = np.asarray(sol["x"]).ravel()
+        status = solver.stats()["return_status"]
+        return xs[:-1], float(xs[-1]), status
+
+
+class SlsqpSolver:
+    """Eq. 13 evaluated with numpy and solved by scipy SLSQP (finite-difference Jacobians)."""
+
+    def __init__(self, vehicles: VehicleSet, offset, config: PlannerConfig):
+        self.vehicles, self.offset, self.config = vehicles, offset, config
+
+    def solve(self, prob: _Problem) -> tuple[np.ndarray, float, str]:
+        from scipy.optimize import minimize
+
+        cfg, nc = self.config, self.config.n_coeffs
+
+        def terms(x):
+            coeffs = _split(x[:-1], prob.fixed, nc)
+            return formation_terms(
+                coeffs, prob.samples, self.vehicles, self.offset, cfg.min_progress, prob.slots
+            )
+
+        def ineq(x):  # SLSQP wants >= 0
+            t = terms(x)
+            return -np.concatenate([t["dev_sq"] - x[-1], _stack_terms(t, np.concatenate)])
+
+        x0 = np.append(prob.x0, self.vehicles.deviation_radius**2)
+        res = minimize(
+            lambda x: x[-1],
+            x0,
+            jac=lambda x: np.eye(len(x))[-1],
+            constraints=[{"type": "ineq", "fun": ineq}],
+            method="SLSQP",
+            options={"maxiter": 200, "ftol": 1e-10},
+        )
+        return res.x[:-1], float(res.x[-1]), "Solve_Succeeded" if res.success else res.message
+
+
+SOLVERS = {"casadi": CasadiSolver, "slsqp": SlsqpSolver}
+
+
+# --------------------------------------------------------------------------------------
+# Windows, verification and the plan
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One failed constraint: which, where (time [s], sigma [m]), the value and the bound."""
+
+    constraint: str
+    time_s: float
+    sigma_m: float
+    value: float
+    bound: float
+
+    def __str__(self) -> str:
+        return (
+            f"{self.constraint} at t={self.time_s:.2f} s (sigma={self.sigma_m:.1f} m): "
+            f"{self.value:.4g} vs bound {self.bound:.4g}"
+        )
+
+
+@dataclass(frozen=True)
+class Window:
+    """One solved window: sigma range [m] and deviation coefficients (a0..an, b0..bn)."""
+
+    sigma0: float
+    sigma1: float
+    coeffs: np.ndarray
+    objective: float
+    status: str
+    solve_time_s: float
+
+
+def shift_polynomial(coeffs, start: float, ratio: float) -> np.ndarray:
+    """Coefficients of q(u) = p(start + ratio * u) for p with ``coeffs`` (a0..an)."""
+    c = np.asarray(coeffs, dtype=float)
+    out = np.zeros_like(c)
+    for k, ck in enumerate(c):
+        for j in range(k + 1):
+            out[j] += ck * comb(k, j) * start ** (k - j) * ratio**j
+    return out
+
+
+def _violations(coeffs, samples, vehicles, offset, cfg, times) -> list[Violation]:
+    """Every constraint of eq. 13, all circle pairs, checked at every sample."""
+    t = formation_terms(coeffs, samples, vehicles, offset, cfg.min_progress)
+    poses = formation_poses(coeffs, samples, vehicles, offset)
+    gaps, _ = pair_gaps(poses, vehicles, vehicles.clearance_margin)
+    steer = np.arctan(
+        np.maximum(t["steer_hi"], t["steer_lo"]) + math.tan(vehicles.tractor.max_steer)
+    )
+    cos_hitch = np.clip(math.cos(vehicles.max_hitch) - t["hitch"], -1.0, 1.0)
+    spout = np.sqrt(np.maximum(t["spout"] + vehicles.cart.spout_radius**2, 0.0))
+    # (value, bound, sign): violated where sign * (value - bound) > tol.
+    checks = {
+        "deviation": (np.sqrt(t["dev_sq"]), vehicles.deviation_radius, 1),
+        "steer": (steer, vehicles.tractor.max_steer, 1),
+        "hitch": (np.arccos(cos_hitch), vehicles.max_hitch, 1),
+        "spout": (spout, vehicles.cart.spout_radius, 1),
+        "progress": (cfg.min_progress - t["progress"], cfg.min_progress, -1),
+        "collision": (gaps.min(axis=1), 0.0, -1),
+    }
+    out = []
+    for name, (value, bound, sign) in checks.items():
+        for i in np.flatnonzero(sign * (value - bound) > cfg.tol):
+            out.append(
+                Violation(name, float(times[i]), float(samples.sigma[i]), float(value[i]), bound)
+            )
+    return out
+
+
+@dataclass(frozen=True)
+class FormationPlan:
+    """A formation plan: the combine trajectory, the offset and the solved windows.
+
+    ``feasible`` is False when any window failed; then ``violations`` says which
+    constraint fails where, and the plan must not be driven.
+    """
+
+    trajectory: Trajectory
+    vehicles: VehicleSet
+    offset: tuple[float, float]
+    config: PlannerConfig
+    windows: tuple[Window, ...]
+    feasible: bool
+    violations: tuple[Violation, ...] = field(default=())
+    solve_time_s: float = 0.0
+
+    @property
+    def n_params(self) -> int:
+        """Free parameters of the first window."""
+        return 2 * (self.config.n_coeffs - self.config.fixed_start)
+
+    def _coeffs_at(self, sigma: np.ndarray):
+        edges = np.array([w.sigma0 for w in self.windows[1:]])
+        idx = np.searchsorted(edges, sigma, side="right")
+        return idx
+
+    def deviation_jets(self, sigma, order: int = 4):
+        """Jets in sigma of (Delta_x, Delta_y), piecewise over windows."""
+        sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
+        idx = self._coeffs_at(sigma)
+        qx = [np.zeros_like(sigma) for _ in range(order + 1)]
+        qy = [np.zeros_like(sigma) for _ in range(order + 1)]
+        n1 = self.config.n_coeffs
+        for i, w in enumerate(self.windows):
+            m = idx == i
+            if not m.any():
+                continue
+            length = w.sigma1 - w.sigma0
+            tau = (sigma[m] - w.sigma0) / length
+            for d, (ax, ay) in enumerate(
+                zip(
+                    J.polynomial(list(w.coeffs[:n1]), tau, length, order),
+                    J.polynomial(list(w.coeffs[n1:]), tau, length, order),
+                    strict=True,
+                )
+            ):
+                qx[d][m], qy[d][m] = ax, ay
+        return qx, qy
+
+    def states(self, t, *, nominal: bool = False) -> F.FormationStates:
+        """Every vehicle's states and inputs at times ``t`` [s] (eqs 5-12, 18-29)."""
+        traj = self.trajectory
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        sigma = traj.sigma(t)
+        rate = traj.sigma_derivatives(t, order=1)[1]
+        c = J.from_stack(traj.path_derivatives(sigma, order=5))
+        if nominal:
+            zero = [np.zeros_like(sigma)] * 5
+            qx, qy = list(zero), list(zero)
+        else:
+            qx, qy = self.deviation_jets(sigma, order=4)
+        qx = [qx[0] + self.offset[0], *qx[1:]]
+        qy = [qy[0] + self.offset[1], *qy[1:]]
+        cart, e_c = F.cart_from_leader(c, qx, qy)
+        tractor, e_t = F.kingpin_tractor(cart, self.vehicles.cart.hitch_length)
+        v = self.vehicles
+        ex, ey = e_c[0][0], e_c[1][0]
+        spout = np.stack(
+            [
+                c[0][0] + v.combine.spout_x * ex - v.combine.spout_y * ey,
+                c[1][0] + v.combine.spout_x * ey + v.combine.spout_y * ex,
+            ],
+            axis=1,
+        )
+        bin_center = np.stack(
+            [
+                cart[0][0] + v.cart.bin_center_x * e_t[0][0],
+                cart[1][0] + v.cart.bin_center_x * e_t[1][0],
+            ],
+            axis=1,
+        )
+        e_p = J.unit_tangent(tractor)
+        return F.FormationStates(
+            combine=F.vehicle_states(c, v.combine.wheelbase, rate),
+            cart=F.vehicle_states(cart, v.cart.hitch_length, rate),
+            tractor=F.vehicle_states(tractor, v.tractor.wheelbase, rate),
+            hitch=np.asarray(F.hitch_angle(e_p, e_t)),
+            spout=spout,
+            bin_center=bin_center,
+        )
+
+    def poses(self, t, *, nominal: bool = False) -> Poses:
+        s = self.states(t, nominal=nominal)
+        return Poses(
+            combine=np.stack([s.combine.x, s.combine.y], axis=1),
+            combine_heading=np.asarray(s.combine.theta),
+            cart=np.stack([s.cart.x, s.cart.y], axis=1),
+            cart_heading=np.asarray(s.cart.theta),
+            tractor=np.stack([s.tractor.x, s.tractor.y], axis=1),
+            tractor_heading=np.asarray(s.tractor.theta),
+        )
+
+    def collision_times(self, t, *, nominal: bool = False) -> np.ndarray:
+        """Sample times [s] at which any tractor/cart circle overlaps a combine circle."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        gaps, _ = pair_gaps(self.poses(t, nominal=nominal), self.vehicles)
+        return t[gaps.min(axis=1) < 0]
+
+
+def _time_of_sigma(traj: Trajectory, sigma: np.ndarray) -> np.ndarray:
+    grid = np.linspace(traj.t_start, traj.t_end, max(2000, int(traj.duration * 10)))
+    sg = traj.sigma(grid)
+    sg_unique, first = np.unique(sg, return_index=True)
+    return np.interp(sigma, sg_unique, grid[first])
+
+
+def plan_formation(
+    trajectory: Trajectory,
+    vehicles: VehicleSet,
+    *,
+    offset: tuple[float, float] | None = None,
+    config: PlannerConfig | None = None,
+    progress=None,
+) -> FormationPlan:
+    """Plan the cart deviation along ``trajectory`` (eq. 13), in receding windows.
+
+    ``offset`` is (dx, dy) of eqs 6-7 (default: the vehicles' nominal offset);
+    ``progress`` is an optional callable(done_m, total_m) for progress display.
+    """
+    config = config or PlannerConfig()
+    if vehicles.mount != "kingpin":
+        raise PlannerError(
+            "mount='off_axle': the formation optimiser plans kingpin hitches only; the "
+            "off-axle maps are in graincart.planners.flatness (see the README)"
+        )
+    offset = tuple(float(v) for v in (offset or vehicles.nominal_offset()))
+    check_offset(vehicles, *offset)
+    s_start = float(trajectory.sigma(trajectory.t_start)[0])
+    s_end = float(trajectory.sigma(trajectory.t_end)[0])
+    if not s_end - s_start > 1e-6:
+        raise PlannerError(f"trajectory {trajectory.name!r} does not move (length 0 m)")
+    window = min(config.window_m or (s_end - s_start), s_end - s_start)
+    commit = config.commit_m or (window / 2 if config.window_m else window)
+    solver = SOLVERS[config.solver](vehicles, offset, config)
+    nc = config.n_coeffs
+    windows: list[Window] = []
+    violations: list[Violation] = []
+    s0, prev, t_total = s_start, None, 0.0
+    while True:
+        s1 = min(s0 + window, s_end)
+        if s_end - s1 < 0.25 * window:  # fold a short remainder into this window
+            s1 = s_end
+        samples = WindowSamples.from_trajectory(trajectory, s0, s1, config.n_points)
+        if prev is None:
+            n_fixed = config.fixed_start
+            fixed = np.zeros((2, n_fixed))
+        else:
+            n_fixed = config.continuity + 1
+            start = (s0 - prev.sigma0) / (prev.sigma1 - prev.sigma0)
+            ratio = (s1 - s0) / (prev.sigma1 - prev.sigma0)
+            shifted = [
+                shift_polynomial(prev.coeffs[i * nc : (i + 1) * nc], start, ratio) for i in (0, 1)
+            ]
+            fixed = np.stack([sh[:n_fixed] for sh in shifted])
+        x0 = np.zeros(2 * (nc - n_fixed))
+        times = _time_of_sigma(trajectory, samples.sigma)
+        tic = time.perf_counter()
+        win, bad = _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times)
+        elapsed = time.perf_counter() - tic
+        t_total += elapsed
+        windows.append(replace(win, solve_time_s=elapsed))
+        violations += bad
+        if progress is not None:
+            progress(s1 - s_start, s_end - s_start)
+        if s1 >= s_end or bad:
+            break
+        prev, s0 = windows[-1], s0 + commit
+    return FormationPlan(
+        trajectory=trajectory,
+        vehicles=vehicles,
+        offset=offset,
+        config=config,
+        windows=tuple(windows),
+        feasible=not violations,
+        violations=tuple(violations),
+        solve_time_s=t_total,
+    )
+
+
+def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, rounds: int = 4):
+    """Solve one window, adding violated circle pairs to the slots until none is left."""
+    nc = config.n_coeffs
+    gaps_nominal, pairs = pair_gaps(
+        formation_poses(_split(x0, fixed, nc), samples, vehicles, offset), vehicles
+    )
+    gaps = gaps_nominal
+    x = x0
+    for _ in range(rounds):
+        slots = slots_from_gaps(gaps, pairs, config.collision_slots, vehicles.clearance_margin)
+        x, objective, status = solver.solve(_Problem(samples, fixed, slots, x))
+        coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
+        bad = _violations(coeffs, samples, vehicles, offset, config, times)
+        if not any(v.constraint == "collision" for v in bad):
+            break
+        sol_gaps, _ = pair_gaps(formation_poses(coeffs, samples, vehicles, offset), vehicles)
+        gaps = np.minimum(gaps, sol_gaps)
+    window = Window(samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0)
+    return window, bad
