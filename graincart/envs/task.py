@@ -14,7 +14,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from graincart.envs.world import MAX_SPEED_FACTOR, World, WorldState
-from graincart.field import synthetic
+from graincart.field import load_track, synthetic
 from graincart.field.trajectory import Trajectory
 from graincart.vehicles import VehicleSet, preset
 
@@ -141,8 +141,6 @@ class Scenario:
         track logs grain flow."""
         rate = None
         if self.track is not None:
-            from graincart.field import load_track
-
             track = load_track(Path(self.track))
             if self.pass_index is not None or self.window is not None:
                 track = track.select(pass_index=self.pass_index, window=self.window)
@@ -245,7 +243,8 @@ class FormationTask:
     def reset(self, rng: np.random.Generator) -> None:
         self.world.reset(rng)
         self.state = self.world.state()
-        self.action = (0.0, 0.0)
+        self._derive()
+        self.action = (2.0 * self.state.tractor_v / self.vehicles.tractor.max_speed - 1.0, 0.0)
         self.end_reason: str | None = None
         self._delta_action = 0.0
         self._transfer = self._spill = 0.0
@@ -282,6 +281,7 @@ class FormationTask:
         self.action = action
         self.world.step(*self.command(action), speed_scale)
         s = self.state = self.world.state()
+        self._derive()
         self._transfer = (s.transferred_kg - prev.transferred_kg) / self._grain_step
         self._spill = (s.spilled_kg - prev.spilled_kg) / self._grain_step
         self._new_contact = s.collisions > prev.collisions
@@ -293,10 +293,17 @@ class FormationTask:
             self.end_reason = "track_end"
         self._update_metrics()
 
+    def _derive(self) -> None:
+        """The limit violations and the formation error of the new state."""
+        s, v = self.state, self.vehicles
+        self.steer_violation = abs(s.steer_rad) > v.tractor.max_steer
+        self.hitch_violation = abs(s.hitch_rad) > v.max_hitch
+        x, y = _to_frame(s.cart_x - s.combine_x, s.cart_y - s.combine_y, s.combine_theta)
+        self._cart_error = (x - self.world.offset[0], y - self.world.offset[1])
+
     def _update_metrics(self) -> None:
-        s, m, v = self.state, self._m, self.vehicles
-        ex, ey = self.cart_error()
-        err = math.hypot(ex, ey)
+        s, m = self.state, self._m
+        err = math.hypot(*self._cart_error)
         m["steps"] += 1
         m["inside"] += s.spout_inside
         m["unloading"] += s.unloading
@@ -306,32 +313,34 @@ class FormationTask:
         m["min_clearance_m"] = min(m["min_clearance_m"], s.min_clearance_m)
         m["max_abs_hitch_rad"] = max(m["max_abs_hitch_rad"], abs(s.hitch_rad))
         m["max_abs_steer_rad"] = max(m["max_abs_steer_rad"], abs(s.steer_rad))
-        m["steer_violations"] += abs(s.steer_rad) > v.tractor.max_steer
-        m["hitch_violations"] += abs(s.hitch_rad) > v.max_hitch
+        m["steer_violations"] += self.steer_violation
+        m["hitch_violations"] += self.hitch_violation
         m["cart_error_sq"] += err * err
         m["cart_error_max"] = max(m["cart_error_max"], err)
 
     # ------------------------------------------------------------------ readouts
     def cart_error(self) -> tuple[float, float]:
-        """Cart axle minus its formation position (eqs 6-7), combine frame [m]."""
-        s = self.state
-        x, y = _to_frame(s.cart_x - s.combine_x, s.cart_y - s.combine_y, s.combine_theta)
-        dx, dy = self.world.offset
-        return x - dx, y - dy
+        """Cart axle minus its formation position (eqs 6-7), combine frame [m] (true)."""
+        return self._cart_error
 
-    def _observed_spout_error(self) -> tuple[float, float]:
-        """Spout minus bin centre [m, world axes] from the GNSS fixes, the true headings
-        and the hitch-angle sensor (the cart pose follows from the tractor's)."""
+    def _observed(self) -> tuple[float, float, float, float]:
+        """(spout minus bin centre, cart axle minus combine) [m, world axes] as sensed: the
+        GNSS fixes, the headings and the hitch-angle sensor (the cart pose follows from
+        the tractor's)."""
         s, v = self.state, self.vehicles
         xc, yc, xt, yt = s.gnss
-        c = v.combine
-        cc, sc = math.cos(s.combine_theta), math.sin(s.combine_theta)
         ct, st = math.cos(s.tractor_theta), math.sin(s.tractor_theta)
         ck, sk = math.cos(s.cart_theta), math.sin(s.cart_theta)
-        reach = v.cart.bin_center_x - v.cart.hitch_length
-        bx = xt - v.hitch_offset * ct + reach * ck
-        by = yt - v.hitch_offset * st + reach * sk
-        return xc + cc * c.spout_x - sc * c.spout_y - bx, yc + sc * c.spout_x + cc * c.spout_y - by
+        l, b, bin_x = v.cart.hitch_length, v.hitch_offset, v.cart.bin_center_x
+        kx, ky = xt - b * ct - l * ck - xc, yt - b * st - l * sk - yc
+        cc, sc = math.cos(s.combine_theta), math.sin(s.combine_theta)
+        spout_x, spout_y = v.combine.spout_x, v.combine.spout_y
+        return (
+            cc * spout_x - sc * spout_y - kx - bin_x * ck,
+            sc * spout_x + cc * spout_y - ky - bin_x * sk,
+            kx,
+            ky,
+        )
 
     def _preview(self, theta: float) -> list[float]:
         """Combine positions ahead (track time ``k * preview_dt * speed_scale``) minus its
@@ -357,7 +366,7 @@ class FormationTask:
         """The tractor's observation (table in ``GrainCartEnv``), clipped to [-1, 1]."""
         s, tr = self.state, self.vehicles.tractor
         th = s.tractor_theta
-        ex, ey = _to_frame(*self._observed_spout_error(), th)
+        ex, ey = _to_frame(*self._observed()[:2], th)
         xc, yc, xt, yt = s.gnss
         rx, ry = _to_frame(xc - xt, yc - yt, th)
         rel = s.combine_theta - th
@@ -387,8 +396,10 @@ class FormationTask:
         """The combine's observation (table in ``GrainCartParallelEnv``), clipped to [-1, 1]."""
         s, v = self.state, self.vehicles
         th = s.combine_theta
-        ex, ey = _to_frame(*self._observed_spout_error(), th)
-        fx, fy = self.cart_error()
+        sx, sy, kx, ky = self._observed()
+        ex, ey = _to_frame(sx, sy, th)
+        fx, fy = _to_frame(kx, ky, th)
+        fx, fy = fx - self.world.offset[0], fy - self.world.offset[1]
         xc, yc, xt, yt = s.gnss
         rx, ry = _to_frame(xt - xc, yt - yc, th)
         rel = s.cart_theta - th
@@ -429,7 +440,7 @@ class FormationTask:
         of the normalised action, / 4; violation: 1 if the steering or hitch limit is
         exceeded.
         """
-        s, v = self.state, self.vehicles
+        s = self.state
         return {
             "spout_distance": min(s.spout_to_cart_m * self._spout_scale, 1.0),
             "inside": float(s.spout_inside),
@@ -439,9 +450,7 @@ class FormationTask:
             "jackknife": float(self.end_reason == "jackknife"),
             "clearance": min(max(1.0 - s.min_clearance_m / self._margin, 0.0), 1.0),
             "control_effort": self._delta_action,
-            "violation": float(
-                abs(s.steer_rad) > v.tractor.max_steer or abs(s.hitch_rad) > v.max_hitch
-            ),
+            "violation": float(self.steer_violation or self.hitch_violation),
         }
 
     def combine_reward_terms(self, speed_range: tuple[float, float]) -> dict[str, float]:
@@ -454,8 +463,8 @@ class FormationTask:
 
     def info(self, terms: dict[str, float]) -> dict:
         """The per-step info (same keys every step; see ``GrainCartEnv``)."""
-        s, v = self.state, self.vehicles
-        ex, ey = self.cart_error()
+        s = self.state
+        ex, ey = self._cart_error
         return {
             "time_s": s.time_s,
             "spout_to_cart_m": s.spout_to_cart_m,
@@ -470,8 +479,8 @@ class FormationTask:
             "min_clearance_m": s.min_clearance_m,
             "steer_rad": s.steer_rad,
             "hitch_rad": s.hitch_rad,
-            "steer_violation": abs(s.steer_rad) > v.tractor.max_steer,
-            "hitch_violation": abs(s.hitch_rad) > v.max_hitch,
+            "steer_violation": self.steer_violation,
+            "hitch_violation": self.hitch_violation,
             "cart_error_x_m": ex,
             "cart_error_y_m": ey,
             "end_reason": self.end_reason,

@@ -1,0 +1,115 @@
+"""Formation planner (eq. 13): nominal collides, optimised satisfies every constraint,
+CasADi and SLSQP agree, infeasibility is reported with where and why."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from graincart.field.synthetic import default_trajectory
+from graincart.planners import formation as FM
+from graincart.vehicles import VehicleError, full_scale
+
+
+@pytest.fixture(scope="module")
+def window():
+    """100 m of the default finishing pass (its start, where the nominal plan collides)."""
+    traj = default_trajectory()
+    s0 = float(traj.sigma(traj.t_start)[0])
+    t1 = float(np.interp(s0 + 100.0, traj.sigma(traj.sample_times(2000)), traj.sample_times(2000)))
+    return traj.window(traj.t_start, t1)
+
+
+@pytest.fixture(scope="module")
+def plans(window):
+    vs = full_scale()
+    return {
+        name: FM.plan_formation(window, vs, config=FM.PlannerConfig(solver=name))
+        for name in ("casadi", "slsqp")
+    }
+
+
+def test_nominal_collides_and_optimised_does_not(plans, window):
+    plan = plans["casadi"]
+    assert plan.feasible, [str(v) for v in plan.violations]
+    t = window.sample_times(500)  # five times denser than the optimiser's samples
+    assert len(plan.collision_times(t, nominal=True)) > 0
+    assert len(plan.collision_times(t)) == 0
+
+
+def test_every_constraint_holds_at_every_sample(plans, window):
+    plan = plans["casadi"]
+    vs = plan.vehicles
+    t = window.sample_times(500)
+    s = plan.states(t)
+    assert np.abs(s.tractor.steer).max() <= vs.tractor.max_steer
+    assert np.abs(s.hitch).max() <= vs.max_hitch
+    spout_gap = np.linalg.norm(s.spout - s.bin_center, axis=1)
+    assert spout_gap.max() <= vs.cart.spout_radius + 1e-6
+    qx, qy = plan.deviation_jets(window.sigma(t), order=0)
+    assert np.hypot(qx[0], qy[0]).max() <= vs.deviation_radius + 1e-6
+    gaps, _ = FM.pair_gaps(plan.poses(t), vs)
+    assert gaps.min() >= 0.0
+
+
+def test_casadi_and_slsqp_agree_on_the_optimum(plans):
+    a, b = plans["casadi"].windows[0], plans["slsqp"].windows[0]
+    assert a.objective == pytest.approx(b.objective, rel=1e-4)
+    np.testing.assert_allclose(a.coeffs, b.coeffs, atol=2e-3)
+
+
+def test_minimax_objective_is_the_largest_deviation(plans, window):
+    plan = plans["casadi"]
+    sigma = np.linspace(*[float(x) for x in window.sigma([window.t_start, window.t_end])], 100)
+    qx, qy = plan.deviation_jets(sigma, order=0)
+    assert plan.windows[0].objective == pytest.approx(np.max(qx[0] ** 2 + qy[0] ** 2), rel=1e-5)
+
+
+def test_receding_windows_are_continuous():
+    traj = default_trajectory()
+    cfg = FM.PlannerConfig(window_m=80.0, commit_m=40.0, continuity=2)
+    s0 = float(traj.sigma(traj.t_start)[0])
+    t_grid = traj.sample_times(4000)
+    t1 = float(np.interp(s0 + 200.0, traj.sigma(t_grid), t_grid))
+    plan = FM.plan_formation(traj.window(traj.t_start, t1), full_scale(), config=cfg)
+    assert plan.feasible and len(plan.windows) >= 3
+    for w in plan.windows[1:]:
+        left = plan.deviation_jets(np.array([w.sigma0 - 1e-7]), order=2)
+        right = plan.deviation_jets(np.array([w.sigma0 + 1e-7]), order=2)
+        for d in range(3):
+            assert left[0][d][0] == pytest.approx(right[0][d][0], abs=1e-4)
+            assert left[1][d][0] == pytest.approx(right[1][d][0], abs=1e-4)
+
+
+def test_infeasible_plan_says_which_constraint_fails_where(window):
+    """A 0.2 m deviation radius cannot clear the header: the plan reports, never pretends."""
+    vs = full_scale(deviation_radius=0.2)
+    plan = FM.plan_formation(window, vs)
+    assert not plan.feasible
+    assert plan.violations
+    kinds = {v.constraint for v in plan.violations}
+    assert kinds & {"collision", "deviation"}
+    v = plan.violations[0]
+    assert window.t_start <= v.time_s <= window.t_end
+    assert math.isfinite(v.value) and str(v).startswith(v.constraint)
+
+
+def test_shift_polynomial_is_exact():
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=5)
+    shifted = FM.shift_polynomial(c, 0.3, 0.7)
+    u = np.linspace(0, 1, 11)
+    np.testing.assert_allclose(np.polyval(shifted[::-1], u), np.polyval(c[::-1], 0.3 + 0.7 * u))
+
+
+def test_bad_inputs_raise_clear_errors(window):
+    with pytest.raises(VehicleError, match="inside the combine"):
+        FM.plan_formation(window, full_scale(), offset=(0.0, 1.0))
+    with pytest.raises(FM.PlannerError, match="order"):
+        FM.PlannerConfig(order=0)
+    with pytest.raises(FM.PlannerError, match="solver"):
+        FM.PlannerConfig(solver="cfsqp")
+    with pytest.raises(FM.PlannerError, match="window_m"):
+        FM.PlannerConfig(window_m=-1.0)
