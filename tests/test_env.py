@@ -125,6 +125,23 @@ def test_spaces_and_observation_bounds():
     assert names["combine_rel_y"] < 0  # the combine is to the tractor's right
 
 
+@pytest.mark.parametrize("mount", ["kingpin", "off_axle"])
+def test_noise_free_observation_matches_the_true_geometry(mount):
+    env = GrainCartEnv(mount=mount)
+    obs, _ = env.reset(seed=1)
+    for _ in range(10):
+        obs, *_ = env.step(hold(env, 2.0, 0.2))
+    s, v = env.world.state(), env.vehicles
+    names = dict(zip(tractor_observation_names(5), obs, strict=True))
+    c, sn = math.cos(s.tractor_theta), math.sin(s.tractor_theta)
+    dx, dy = s.spout_x - s.bin_x, s.spout_y - s.bin_y
+    scale = 4.0 * v.cart.spout_radius  # the table's S
+    assert names["spout_err_x"] * scale == pytest.approx(c * dx + sn * dy, abs=0.01)
+    assert names["spout_err_y"] * scale == pytest.approx(c * dy - sn * dx, abs=0.01)
+    assert names["hitch"] == pytest.approx(s.hitch_rad / (math.pi / 2), abs=1e-6)
+    assert names["tractor_speed"] == pytest.approx(s.tractor_v / v.tractor.max_speed, abs=1e-6)
+
+
 def test_malformed_actions_raise_and_out_of_range_actions_are_clipped():
     env = GrainCartEnv()
     env.reset(seed=0)
