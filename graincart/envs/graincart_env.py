@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from graincart.envs.task import FormationTask, Scenario, tractor_observation_names, weighted
+from graincart.envs.task import (
+    FormationTask,
+    Scenario,
+    check_render_mode,
+    checked_action,
+    tractor_observation_names,
+    weighted,
+)
 
 
 class GrainCartEnv(gym.Env):
@@ -173,11 +178,7 @@ class GrainCartEnv(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, **kwargs):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r}: expected None or one of "
-                f"{self.metadata['render_modes']}"
-            )
+        check_render_mode(render_mode, self.metadata)
         self.scenario = Scenario.from_kwargs(type(self).__name__, kwargs)
         self.task = FormationTask(self.scenario)
         self.render_mode = render_mode
@@ -229,7 +230,7 @@ class GrainCartEnv(gym.Env):
                 "(terminated); call reset() first"
             )
         task = self.task
-        task.advance(_checked_action(action))
+        task.advance(tuple(checked_action(action, 2)))
         terms = task.reward_terms()
         reward = weighted(task.weights, terms)
         terminated = task.end_reason is not None
@@ -249,17 +250,3 @@ class GrainCartEnv(gym.Env):
 
     def close(self):
         self.task.close()
-
-
-def _checked_action(action) -> tuple[float, float]:
-    """``action`` as two floats clipped to [-1, 1]; ValueError if malformed."""
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be 2 numbers, got {action!r}") from None
-    if a.shape != (2,):
-        raise ValueError(f"action must have shape (2,), got shape {a.shape}")
-    a0, a1 = a.tolist()
-    if not (math.isfinite(a0) and math.isfinite(a1)):
-        raise ValueError(f"action must be finite, got {[a0, a1]}")
-    return min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0)

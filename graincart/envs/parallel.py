@@ -12,7 +12,9 @@ from graincart.envs.task import (
     COMBINE_REWARD_WEIGHTS,
     FormationTask,
     Scenario,
+    check_render_mode,
     check_weights,
+    checked_action,
     combine_observation_names,
     tractor_observation_names,
     weighted,
@@ -24,19 +26,6 @@ MAX_CYCLES = 2500
 """Default steps before truncation (as GrainCart-v0's TimeLimit)."""
 
 
-def _checked(agent: str, action, size: int) -> np.ndarray:
-    """``action`` as a float vector of ``size`` in [-1, 1]; ValueError naming ``agent``."""
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action of {agent!r} must be numeric, got {action!r}") from None
-    if a.shape != (size,):
-        raise ValueError(f"action of {agent!r} must have shape ({size},), got {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
-    return np.clip(a, -1.0, 1.0)
-
-
 class _Combine:
     """The combine's role: trims its speed along the track."""
 
@@ -46,10 +35,10 @@ class _Combine:
         self.observation_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
 
-    def control(self, action: np.ndarray, controls: dict) -> None:
+    def control(self, action: list[float], controls: dict) -> None:
         """Trim a in [-1, 1] -> speed scale: 1 at 0, linear to each end of the range."""
         lo, hi = self.speed_range
-        a = float(action[0])
+        a = action[0]
         controls["speed_scale"] = 1.0 + a * ((1.0 - lo) if a < 0 else (hi - 1.0))
 
     def observe(self) -> np.ndarray:
@@ -68,8 +57,8 @@ class _Tractor:
         self.observation_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
-    def control(self, action: np.ndarray, controls: dict) -> None:
-        controls["action"] = tuple(action.tolist())
+    def control(self, action: list[float], controls: dict) -> None:
+        controls["action"] = tuple(action)
 
     def observe(self) -> np.ndarray:
         return self.task.tractor_observation()
@@ -162,11 +151,7 @@ class GrainCartParallelEnv(ParallelEnv):
         **kwargs,
     ):
         own = ("combine_speed_range", "combine_reward_weights", "max_cycles")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r}: expected None or one of "
-                f"{self.metadata['render_modes']}"
-            )
+        check_render_mode(render_mode, self.metadata)
         self.scenario = Scenario.from_kwargs(type(self).__name__, kwargs, own)
         try:
             lo, hi = (float(x) for x in combine_speed_range)
@@ -195,7 +180,6 @@ class GrainCartParallelEnv(ParallelEnv):
         self._roles = {f"{role}_{i}": roles[role]() for role, i in self.FORMATION}
         self.possible_agents = list(self._roles)
         self.agents: list[str] = []
-        self._renderer = None
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._role(agent).observation_space
@@ -238,7 +222,8 @@ class GrainCartParallelEnv(ParallelEnv):
             )
         controls = {}
         for agent, role in self._roles.items():
-            role.control(_checked(agent, actions[agent], role.action_space.shape[0]), controls)
+            size = role.action_space.shape[0]
+            role.control(checked_action(actions[agent], size, f"action of {agent!r}"), controls)
         self.task.advance(**controls)
         self._cycles += 1
         done = self.task.end_reason is not None

@@ -50,6 +50,29 @@ COMBINE_REWARD_WEIGHTS = {
 """Default weights of the combine's reward terms (PettingZoo)."""
 
 
+def check_render_mode(render_mode: str | None, metadata: dict) -> None:
+    """ValueError unless ``render_mode`` is None or one of ``metadata["render_modes"]``."""
+    if render_mode is not None and render_mode not in metadata["render_modes"]:
+        raise ValueError(
+            f"render_mode={render_mode!r}: expected None or one of {metadata['render_modes']}"
+        )
+
+
+def checked_action(action, size: int, name: str = "action") -> list[float]:
+    """``action`` as ``size`` floats clipped to [-1, 1]; ValueError naming ``name`` if it
+    is not numeric, has another shape, or is not finite."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {size} numbers, got {action!r}") from None
+    if a.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got shape {a.shape}")
+    values = a.tolist()
+    if not all(map(math.isfinite, values)):
+        raise ValueError(f"{name} must be finite, got {values}")
+    return [min(max(x, -1.0), 1.0) for x in values]
+
+
 def weighted(weights: dict[str, float], terms: dict[str, float]) -> float:
     """The reward: ``sum(weights[k] * terms[k])``."""
     return sum(weights[k] * v for k, v in terms.items())

@@ -377,7 +377,8 @@ class CasadiSolver:
         """Free coefficients, objective (max dev^2) and solver status."""
         n_fixed = prob.fixed.shape[1]
         if n_fixed not in self._solvers:
-            self._solvers[n_fixed] = self._build(n_fixed)
+            with _quiet_stdout():
+                self._solvers[n_fixed] = self._build(n_fixed)
         solver, _ = self._solvers[n_fixed]
         jet = np.column_stack(prob.samples.combine[0] + prob.samples.combine[1])
         fixed = prob.fixed if n_fixed else np.zeros((2, 1))

@@ -1,0 +1,452 @@
+"""Formation-planner solve time: CasADi (sqpmethod + qpOASES) beside scipy SLSQP, same problems.
+
+Solves the minimax problem of eq. 13 (Hao et al. 2004) on a few 100 m windows of the default
+combine path (:func:`graincart.field.synthetic.default_trajectory`, where the nominal
+formation collides with the header, so the optimiser has work to do) for
+
+* 8 parameters (order 4, ``fixed_start=1``: the paper's a0 = b0 = 0) and 10 parameters
+  (order 4, ``fixed_start=0``), times
+* 100 and 1,000 samples per window,
+
+each with one solver per (problem, solver kind) built once and reused. A timed solve is one
+call of the planner's window solve (``formation._solve_window``: slot selection, the NLP,
+the full-constraint check, extra rounds when a circle pair was missed), from the same zero
+start every time; the first CasADi call per window is a warm-up and the first of all also
+builds the NLP, so ``build_s`` = that first call minus the steady median on the same window.
+Medians pool every timed solve over windows and repeats. ``objective_gap`` is the largest
+over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max deviation^2.
+
+Targets: the CasADi median <= 10 ms at 100 points, and >= 50x faster than SLSQP at an equal
+optimum (the paper: 0.9 s with CFSQP for 8 parameters and 100 points). The human-readable
+mode also breaks the CasADi time at 100 points down by ``solver.stats()`` (t_wall_*/t_proc_*
+per solve: nlp_fg, nlp_jac_fg, nlp_hess_l, QP, linesearch, ...), plus the Python wrapper and
+the window-level work around the NLP. Wall times on a loaded machine are noisy: the CPU-time
+columns are the steadier figure.
+
+Usage::
+
+    .venv/bin/python benchmarks/planner_speed.py                 # ~2-3 min on 2 cores
+    .venv/bin/python benchmarks/planner_speed.py --quick         # 1000 points on 1 window
+    .venv/bin/python benchmarks/planner_speed.py --repeats 10 --slsqp-repeats 2 --json
+    .venv/bin/python benchmarks/planner_speed.py --points 100 --params 8
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import statistics
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import casadi  # noqa: F401  (imported here so its import is not timed inside a build)
+import numpy as np
+import scipy.optimize  # noqa: F401  (SlsqpSolver imports it lazily: keep that out of timings)
+from tqdm import tqdm
+
+from graincart.field.synthetic import default_trajectory
+from graincart.planners import formation as FM
+from graincart.vehicles import full_scale
+
+# -- The planner's private API used here: a rename in formation.py is a change on these lines.
+solve_window = FM._solve_window
+time_of_sigma = FM._time_of_sigma
+
+
+def casadi_stats(solver: FM.CasadiSolver, n_fixed: int) -> dict:
+    """``stats()`` of the last NLP call of ``solver`` (its cached CasADi Function)."""
+    return dict(solver._solvers[n_fixed][0].stats())
+
+
+# --
+
+ORDER = 4
+PARAMS = {8: 1, 10: 0}  # n_params -> fixed_start at order 4
+WINDOW_STARTS = (0.0, 130.0, 260.0)  # [m] after the path's start; the path is ~366 m long
+TARGET_CASADI_S = 0.010  # at 100 points
+TARGET_RATIO = 50.0
+GAP_TOL = 1e-4  # objective_gap below which both solvers reached the same optimum
+PAPER_CFSQP_S = 0.9  # 8 parameters, 100 points (Hao et al. 2004, section 4)
+
+
+@dataclass
+class Run:
+    """Timed window solves of one solver on one problem."""
+
+    wall: dict[int, list[float]] = field(default_factory=dict)  # window -> [s]
+    cpu: dict[int, list[float]] = field(default_factory=dict)  # process CPU time [s]
+    nlp: dict[int, list[float]] = field(default_factory=dict)  # solver.solve calls only [s]
+    objective: dict[int, list[float]] = field(default_factory=dict)
+    rounds: list[int] = field(default_factory=list)  # NLP solves per window solve
+    statuses: set[str] = field(default_factory=set)
+    violations: int = 0
+    first_s: float = float("nan")  # construction + first solve of the first window
+    stats: list[dict] = field(default_factory=list)  # CasADi stats of every timed NLP call
+    nlp_calls: list[float] = field(default_factory=list)  # wall of every timed NLP call
+
+    def pooled(self, attr: str, windows) -> list[float]:
+        data = getattr(self, attr)
+        return [v for w in windows for v in data.get(w, [])]
+
+    def median(self, attr: str, windows) -> float:
+        values = self.pooled(attr, windows)
+        return statistics.median(values) if values else float("nan")
+
+    @property
+    def feasible(self) -> bool:
+        return self.statuses <= {"Solve_Succeeded"} and self.violations == 0
+
+
+class _Timed:
+    """Wraps a planner solver: records the wall time (and CasADi stats) of each NLP call."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.calls: list[tuple[float, dict | None]] = []
+
+    def solve(self, prob):
+        tic = time.perf_counter()
+        out = self.inner.solve(prob)
+        elapsed = time.perf_counter() - tic
+        stats = None
+        if isinstance(self.inner, FM.CasadiSolver):
+            stats = casadi_stats(self.inner, prob.fixed.shape[1])
+        self.calls.append((elapsed, stats))
+        return out
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Send C-level stdout to stderr (qpOASES prints a banner when an NLP is built)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@dataclass(frozen=True)
+class Window:
+    """One benchmark window: samples, sample times and its nominal (zero-deviation) gap."""
+
+    start_m: float
+    samples: FM.WindowSamples
+    times: np.ndarray
+    nominal_gap_m: float
+
+
+def make_windows(traj, vehicles, offset, starts, length_m: float, n_points: int) -> list[Window]:
+    """Windows of ``length_m`` at ``starts`` [m] after the path start, ``n_points`` samples."""
+    s0 = float(traj.sigma(traj.t_start)[0])
+    s_end = float(traj.sigma(traj.t_end)[0])
+    out = []
+    for start in starts:
+        a, b = s0 + start, s0 + start + length_m
+        if b > s_end + 1e-9:
+            raise SystemExit(
+                f"window at +{start:g} m (+{length_m:g} m) ends past the path ({s_end - s0:.1f} m)"
+            )
+        samples = FM.WindowSamples.from_trajectory(traj, a, b, n_points)
+        poses = FM.formation_poses(np.zeros(2 * (ORDER + 1)), samples, vehicles, offset)
+        gaps, _ = FM.pair_gaps(poses, vehicles, vehicles.clearance_margin)
+        out.append(Window(start, samples, time_of_sigma(traj, samples.sigma), float(gaps.min())))
+    return out
+
+
+def timed_solve(solver: _Timed, window: Window, cfg: FM.PlannerConfig, vehicles, offset):
+    """One window solve from the zero start: (wall, cpu, Window result, violations, calls)."""
+    fs = cfg.fixed_start
+    fixed = np.zeros((2, fs))
+    x0 = np.zeros(2 * (cfg.n_coeffs - fs))
+    solver.calls.clear()
+    tic, cpu = time.perf_counter(), time.process_time()
+    win, bad = solve_window(solver, window.samples, fixed, x0, vehicles, offset, cfg, window.times)
+    wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
+    return wall, cpu, win, bad, list(solver.calls)
+
+
+def measure(
+    kind: str,
+    n_params: int,
+    windows: list[Window],
+    repeats: int,
+    vehicles,
+    offset,
+    bar: tqdm,
+) -> Run:
+    """Build one solver of ``kind`` and time ``repeats`` solves of every window (repeat-major)."""
+    cfg = FM.PlannerConfig(
+        order=ORDER,
+        fixed_start=PARAMS[n_params],
+        n_points=len(windows[0].samples.sigma),
+        solver=kind,
+    )
+    run = Run()
+    tic = time.perf_counter()
+    solver = _Timed(FM.SOLVERS[kind](vehicles, offset, cfg))
+    construct = time.perf_counter() - tic
+    label = f"{n_params}p/{cfg.n_points}pts {kind}"
+    if kind == "casadi":  # the first call builds the NLP; one untimed warm-up per window
+        for i, w in enumerate(windows):
+            bar.set_description(f"{label} warm-up w{i}")
+            wall, *_ = timed_solve(solver, w, cfg, vehicles, offset)
+            if i == 0:
+                run.first_s = construct + wall
+            bar.update()
+    for r in range(repeats):
+        for i, w in enumerate(windows):
+            bar.set_description(f"{label} rep {r + 1}/{repeats} w{i}")
+            wall, cpu, win, bad, calls = timed_solve(solver, w, cfg, vehicles, offset)
+            if kind != "casadi" and r == 0 and i == 0:
+                run.first_s = construct + wall
+            run.wall.setdefault(i, []).append(wall)
+            run.cpu.setdefault(i, []).append(cpu)
+            run.nlp.setdefault(i, []).append(sum(c[0] for c in calls))
+            run.objective.setdefault(i, []).append(float(win.objective))
+            run.rounds.append(len(calls))
+            run.statuses.add(str(win.status))
+            run.violations += len(bad)
+            run.nlp_calls += [c[0] for c in calls]
+            run.stats += [c[1] for c in calls if c[1] is not None]
+            bar.update()
+    return run
+
+
+def objective_gap(a: Run, b: Run, windows) -> float:
+    gaps = []
+    for w in windows:
+        ja, jb = statistics.median(a.objective[w]), statistics.median(b.objective[w])
+        gaps.append(abs(ja - jb) / max(abs(ja), abs(jb), 1e-12))
+    return max(gaps) if gaps else float("nan")
+
+
+def profile(run: Run, n_windows_solves: int) -> dict:
+    """Mean per window solve [s] of each CasADi stats component, wall and CPU, plus counts."""
+    if not run.stats or not n_windows_solves:
+        return {}
+    keys = sorted({k[len("t_wall_") :] for s in run.stats for k in s if k.startswith("t_wall_")})
+    out: dict[str, dict[str, float]] = {}
+    for key in keys:
+        wall = sum(float(s.get(f"t_wall_{key}", 0.0)) for s in run.stats)
+        proc = sum(float(s.get(f"t_proc_{key}", 0.0)) for s in run.stats)
+        calls = sum(int(s.get(f"n_call_{key}", 0)) for s in run.stats)
+        if wall or calls:
+            out[key] = {
+                "wall_s": wall / n_windows_solves,
+                "proc_s": proc / n_windows_solves,
+                "calls": calls / n_windows_solves,
+            }
+    iters = sum(int(s.get("iter_count", 0)) for s in run.stats) / n_windows_solves
+    in_stats = sum(v["wall_s"] for v in out.values())
+    nlp = sum(run.nlp_calls) / n_windows_solves
+    window = sum(sum(v) for v in run.wall.values()) / n_windows_solves
+    return {
+        "components": out,
+        "sqp_iterations": iters,
+        "nlp_solves": len(run.nlp_calls) / n_windows_solves,
+        "wrapper_s": nlp - in_stats,  # CasadiSolver.solve + nlpsol call outside the stats
+        "window_overhead_s": window - nlp,  # slots, constraint check, poses around the NLP
+        "window_s": window,
+    }
+
+
+def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
+    casadi_run, slsqp_run = runs.get("casadi"), runs.get("slsqp")
+    common = [i for i in range(len(windows)) if all(i in r.wall for r in runs.values())]
+    row: dict = {"n_params": n_params, "n_points": n_points}
+    c_med = casadi_run.median("wall", common) if casadi_run else float("nan")
+    s_med = slsqp_run.median("wall", common) if slsqp_run else float("nan")
+    row["casadi_median_s"] = c_med
+    row["slsqp_median_s"] = s_med
+    row["ratio"] = s_med / c_med if casadi_run and slsqp_run else float("nan")
+    row["objective_gap"] = (
+        objective_gap(casadi_run, slsqp_run, common) if casadi_run and slsqp_run else float("nan")
+    )
+    if casadi_run:
+        c_w0 = statistics.median(casadi_run.wall[0]) if 0 in casadi_run.wall else float("nan")
+        row["build_s"] = casadi_run.first_s - c_w0
+    else:
+        row["build_s"] = float("nan")
+    row["windows_m"] = [windows[i].start_m for i in common]
+    for kind, run in runs.items():
+        row[f"{kind}_cpu_median_s"] = run.median("cpu", common)
+        row[f"{kind}_nlp_median_s"] = run.median("nlp", common)
+        row[f"{kind}_solves"] = len(run.pooled("wall", common))
+        row[f"{kind}_rounds_max"] = max(run.rounds) if run.rounds else 0
+        row[f"{kind}_feasible"] = run.feasible
+        row[f"{kind}_objectives"] = [statistics.median(run.objective[i]) for i in common]
+    row["nominal_min_gap_m"] = [windows[i].nominal_gap_m for i in common]
+    if casadi_run:
+        row["casadi_profile"] = profile(casadi_run, len(casadi_run.pooled("wall", common)))
+    return row
+
+
+def _fmt_s(x: float) -> str:
+    if not np.isfinite(x):
+        return "n/a"
+    return f"{x * 1e3:.1f} ms" if x < 1 else f"{x:.2f} s"
+
+
+def print_table(rows: list[dict]) -> None:
+    head = (
+        f"{'n_params':>8} {'n_points':>8} {'casadi_median_s':>16} {'slsqp_median_s':>15} "
+        f"{'ratio':>7} {'objective_gap':>13} {'build_s':>9} {'casadi_cpu':>11} "
+        f"{'casadi_nlp':>11} {'solves c/s':>10} {'feasible':>9}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        feas = "/".join(
+            "yes" if r.get(f"{k}_feasible") else ("no" if f"{k}_feasible" in r else "-")
+            for k in ("casadi", "slsqp")
+        )
+        ratio = f"{r['ratio']:.1f}x" if np.isfinite(r["ratio"]) else "n/a"
+        gap = f"{r['objective_gap']:.1e}" if np.isfinite(r["objective_gap"]) else "n/a"
+        print(
+            f"{r['n_params']:>8} {r['n_points']:>8} {_fmt_s(r['casadi_median_s']):>16} "
+            f"{_fmt_s(r['slsqp_median_s']):>15} {ratio:>7} {gap:>13} "
+            f"{_fmt_s(r['build_s']):>9} {_fmt_s(r.get('casadi_cpu_median_s', np.nan)):>11} "
+            f"{_fmt_s(r.get('casadi_nlp_median_s', np.nan)):>11} "
+            f"{r.get('casadi_solves', 0):>4}/{r.get('slsqp_solves', 0):<5} {feas:>9}"
+        )
+
+
+def print_targets(rows: list[dict]) -> None:
+    print("\nTargets (CasADi median = the whole window solve, wall clock):")
+    for r in rows:
+        tag = f"  {r['n_params']:>2} params, {r['n_points']:>4} points:"
+        if r["n_points"] == 100:
+            ok = r["casadi_median_s"] <= TARGET_CASADI_S
+            print(
+                f"{tag} CasADi {_fmt_s(r['casadi_median_s'])} <= {TARGET_CASADI_S * 1e3:.0f} ms"
+                f" ... {'PASS' if ok else 'FAIL'}"
+            )
+        if np.isfinite(r["ratio"]):
+            same = r["objective_gap"] <= GAP_TOL and r["casadi_feasible"] and r["slsqp_feasible"]
+            ok = r["ratio"] >= TARGET_RATIO and same
+            print(
+                f"{tag} {r['ratio']:.1f}x faster than SLSQP (>= {TARGET_RATIO:.0f}x), "
+                f"equal optimum (gap {r['objective_gap']:.1e} <= {GAP_TOL:g}): "
+                f"{'yes' if same else 'NO'} ... {'PASS' if ok else 'FAIL'}"
+            )
+        if r["n_params"] == 8 and r["n_points"] == 100:
+            print(
+                f"{tag} paper (CFSQP, 2004 hardware) {PAPER_CFSQP_S} s -> "
+                f"{PAPER_CFSQP_S / r['casadi_median_s']:.0f}x the CasADi median"
+            )
+
+
+def print_profile(rows: list[dict]) -> None:
+    for r in rows:
+        prof = r.get("casadi_profile")
+        if r["n_points"] != 100 or not prof:
+            continue
+        window = prof["window_s"]
+        print(
+            f"\nWhere the CasADi time goes: {r['n_params']} params, 100 points "
+            f"(mean per window solve: {_fmt_s(window)} wall, "
+            f"{prof['nlp_solves']:.2f} NLP solves, {prof['sqp_iterations']:.1f} SQP iterations)"
+        )
+        print(f"  {'part':34s} {'wall':>10} {'share':>6} {'CPU':>10} {'calls':>7}")
+        parts = sorted(prof["components"].items(), key=lambda kv: -kv[1]["wall_s"])
+        for key, v in parts:
+            print(
+                f"  {'stats t_*_' + key:34s} {_fmt_s(v['wall_s']):>10} "
+                f"{100 * v['wall_s'] / window:5.1f}% {_fmt_s(v['proc_s']):>10} {v['calls']:7.1f}"
+            )
+        for label, key in (
+            ("nlpsol call outside stats, wrapper", "wrapper_s"),
+            ("window: slots, check, poses", "window_overhead_s"),
+        ):
+            print(f"  {label:34s} {_fmt_s(prof[key]):>10} {100 * prof[key] / window:5.1f}%")
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--repeats", type=int, default=5, help="timed CasADi solves per window (default 5)"
+    )
+    parser.add_argument(
+        "--slsqp-repeats", type=int, default=1, help="timed SLSQP solves per window (default 1)"
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="1000 points: first window only (both solvers)"
+    )
+    parser.add_argument(
+        "--points", type=int, nargs="+", default=[100, 1000], help="samples per window"
+    )
+    parser.add_argument(
+        "--params", type=int, nargs="+", default=[8, 10], choices=sorted(PARAMS), help="n_params"
+    )
+    parser.add_argument(
+        "--windows",
+        type=float,
+        nargs="+",
+        default=list(WINDOW_STARTS),
+        help="window starts [m] after the path's start",
+    )
+    parser.add_argument("--window-m", type=float, default=100.0, help="window length [m]")
+    parser.add_argument(
+        "--solvers", nargs="+", default=["casadi", "slsqp"], choices=sorted(FM.SOLVERS)
+    )
+    parser.add_argument("--json", action="store_true", help="one JSON object per problem")
+    args = parser.parse_args(argv)
+    if args.repeats < 1 or args.slsqp_repeats < 1:
+        parser.error("--repeats and --slsqp-repeats must be >= 1")
+    if any(n < 5 for n in args.points):
+        parser.error("--points must be >= 5")
+    if not args.window_m > 0:
+        parser.error("--window-m must be positive")
+
+    traj = default_trajectory()
+    vehicles = full_scale()
+    offset = tuple(float(v) for v in vehicles.nominal_offset())
+    reps = {"casadi": args.repeats, "slsqp": args.slsqp_repeats}
+    plan = []  # (n_params, n_points, windows)
+    for n_points in args.points:
+        starts = args.windows[:1] if args.quick and n_points >= 1000 else args.windows
+        windows = make_windows(traj, vehicles, offset, starts, args.window_m, n_points)
+        for w in windows:
+            if w.nominal_gap_m >= 0:
+                print(
+                    f"note: window +{w.start_m:g} m: the nominal formation does not collide",
+                    file=sys.stderr,
+                )
+        for n_params in args.params:
+            plan.append((n_params, n_points, windows))
+    total = sum(len(w) * (reps[k] + (k == "casadi")) for _, _, w in plan for k in args.solvers)
+    rows = []
+    with _stdout_to_stderr(), tqdm(total=total, file=sys.stderr, unit="solve") as bar:
+        for n_params, n_points, windows in plan:
+            runs = {
+                kind: measure(kind, n_params, windows, reps[kind], vehicles, offset, bar)
+                for kind in args.solvers
+            }
+            rows.append(summarise(n_params, n_points, windows, runs))
+
+    if args.json:
+        for row in rows:
+            print(json.dumps(row))
+    else:
+        print(
+            f"Formation planner, eq. 13, order {ORDER}, {args.window_m:g} m windows of the "
+            f"default path at +{', +'.join(f'{s:g}' for s in args.windows)} m; "
+            f"{args.repeats} CasADi / {args.slsqp_repeats} SLSQP timed solves per window"
+            + (" (--quick: 1000 points on the first window only)" if args.quick else "")
+        )
+        print_table(rows)
+        print_targets(rows)
+        print_profile(rows)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

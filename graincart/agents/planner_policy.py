@@ -1,0 +1,109 @@
+"""The baseline policy: the flatness + CasADi formation plan, tracked by Samson's controller.
+
+``FlatnessPlannerPolicy(env)`` reads the privileged scenario from a made ``GrainCart-v0``
+(the combine trajectory, the vehicles, the offset), plans the formation once (eq. 13 in
+receding windows, :func:`graincart.planners.formation.plan_formation`), samples the
+tractor's reference (eqs 10-12, 18-29) and, each step, turns the Samson control law
+(eqs 30-33, k1 = k2 = k3 = 0.5) on the tractor's GNSS fix and heading into the env's
+action. It has the ``predict`` signature of a stable-baselines3 model so the benchmark
+treats both the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from graincart.planners.formation import FormationPlan, PlannerConfig, plan_formation
+from graincart.planners.tracking import SamsonGains, VehicleReference, samson_control
+
+#: Receding windows for field-length tracks: 100 m planned, 50 m committed, 1 m samples.
+DEFAULT_CONFIG = PlannerConfig(window_m=100.0, commit_m=50.0, n_points=100)
+
+
+class PlannerPolicyError(RuntimeError):
+    """The planner found no feasible formation plan for the env's scenario."""
+
+
+@dataclass(frozen=True)
+class _PlanKey:
+    trajectory: int
+    vehicles: object
+    offset: tuple
+    config: PlannerConfig
+
+
+_PLANS: dict[_PlanKey, FormationPlan] = {}
+
+
+def cached_plan(trajectory, vehicles, offset, config: PlannerConfig = DEFAULT_CONFIG):
+    """The formation plan for a scenario, computed once per process."""
+    key = _PlanKey(id(trajectory), vehicles, tuple(offset), config)
+    if key not in _PLANS:
+        _PLANS[key] = plan_formation(trajectory, vehicles, offset=offset, config=config)
+    return _PLANS[key]
+
+
+class FlatnessPlannerPolicy:
+    """Plan with the formation planner, track with Samson, output the env's action.
+
+    Args:
+        env: a made ``GrainCart-v0`` (wrappers allowed); one env, not a vector env.
+        config: planner settings (default :data:`DEFAULT_CONFIG`).
+        gains: Samson gains (default 0.5, 0.5, 0.5 as in the paper).
+        reference_dt: spacing of the sampled tractor reference [s].
+
+    Raises:
+        PlannerPolicyError: the scenario has no feasible plan (the message lists where).
+    """
+
+    def __init__(
+        self,
+        env,
+        *,
+        config: PlannerConfig = DEFAULT_CONFIG,
+        gains: SamsonGains | None = None,
+        reference_dt: float = 0.05,
+    ):
+        base = env.unwrapped
+        self.env = base
+        self.vehicles = base.vehicles
+        self.gains = gains or SamsonGains()
+        traj = base.combine_trajectory
+        self.plan = cached_plan(traj, self.vehicles, base.offset, config)
+        if not self.plan.feasible:
+            lines = "; ".join(str(v) for v in self.plan.violations[:5])
+            raise PlannerPolicyError(f"no feasible formation plan for this scenario: {lines}")
+        t = np.arange(traj.t_start, traj.t_end, reference_dt)
+        t = np.append(t, traj.t_end)
+        s = self.plan.states(t)
+        self.reference = VehicleReference.from_arrays(
+            t,
+            s.tractor.x,
+            s.tractor.y,
+            theta=np.unwrap(s.tractor.theta),
+            v=s.tractor.speed,
+            omega=s.tractor.yaw_rate,
+        )
+
+    def action(self) -> np.ndarray:
+        """The action for the env's current state."""
+        st = self.env.world.state()
+        tr = self.vehicles.tractor
+        x_ref, y_ref, th_ref, v_ref, w_ref = self.reference.at(st.tau)
+        pose = (st.gnss[2], st.gnss[3], st.tractor_theta)
+        v, omega = samson_control(pose, (x_ref, y_ref, th_ref), v_ref, w_ref, self.gains)
+        v = float(np.clip(v, 0.0, tr.max_speed))
+        if self.vehicles.tractor_model == "car":
+            steer = math.atan2(float(omega) * tr.wheelbase, max(v, 1e-3))
+            turn = steer / tr.max_steer
+        else:
+            turn = float(omega) / tr.max_yaw_rate
+        return np.clip(np.array([2.0 * v / tr.max_speed - 1.0, turn], np.float32), -1.0, 1.0)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3-style: returns (action, state); the observation is not needed (privileged)."""
+        del observation, episode_start, deterministic
+        return self.action(), state
