@@ -4,7 +4,8 @@ Measures, with ``gymnasium.make`` (wrappers included):
 
 * random actions, single process;
 * a policy (``--policy planner``: ``graincart.agents.planner_policy.FlatnessPlannerPolicy``,
-  constructed with the env and called obs -> action, reported unavailable until it exists);
+  constructed with the env; called obs -> action, or through an SB3-style
+  ``predict(obs) -> (action, state)``; reported unavailable where it does not exist);
 * random actions in a stable-baselines3 ``SubprocVecEnv`` of 2 processes (env steps/s,
   both processes together).
 
@@ -40,18 +41,23 @@ def steps_per_second(
     env = gym.make(env_id)
     obs, _ = env.reset(seed=0)
     env.action_space.seed(0)
-    act = policy(env) if policy else None
+    act = _as_callable(policy(env)) if policy else None
     actions = None if act else [env.action_space.sample() for _ in range(steps)]
     start = time.perf_counter()
     for i in range(steps):
         obs, _, terminated, truncated, _ = env.step(act(obs) if act else actions[i])
         if terminated or truncated:
             obs, _ = env.reset()
-            if hasattr(act, "reset"):
-                act.reset()
     elapsed = time.perf_counter() - start
     env.close()
     return steps / elapsed
+
+
+def _as_callable(policy) -> Callable:
+    """obs -> action of a callable policy or of one with an SB3-style ``predict``."""
+    if hasattr(policy, "predict"):
+        return lambda obs: policy.predict(obs, deterministic=True)[0]
+    return policy
 
 
 def subproc_steps_per_second(env_id: str, steps: int, n_envs: int = 2) -> float:

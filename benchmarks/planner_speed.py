@@ -69,6 +69,7 @@ PARAMS = {8: 1, 10: 0}  # n_params -> fixed_start at order 4
 WINDOW_STARTS = (0.0, 130.0, 260.0)  # [m] after the path's start; the path is ~366 m long
 TARGET_CASADI_S = 0.010  # at 100 points
 TARGET_RATIO = 50.0
+QUICK_POINTS = 1000  # --quick trims problems with at least this many points
 GAP_TOL = 1e-4  # objective_gap below which both solvers reached the same optimum
 PAPER_CFSQP_S = 0.9  # 8 parameters, 100 points (Hao et al. 2004, section 4)
 
@@ -86,7 +87,7 @@ class Run:
     violations: int = 0
     first_s: float = float("nan")  # construction + first solve of the first window
     stats: list[dict] = field(default_factory=list)  # CasADi stats of every timed NLP call
-    nlp_calls: list[float] = field(default_factory=list)  # wall of every timed NLP call
+    nlp_calls: list[tuple[float, float]] = field(default_factory=list)  # (wall, CPU) [s]
 
     def pooled(self, attr: str, windows) -> list[float]:
         data = getattr(self, attr)
@@ -102,20 +103,20 @@ class Run:
 
 
 class _Timed:
-    """Wraps a planner solver: records the wall time (and CasADi stats) of each NLP call."""
+    """Wraps a planner solver: records wall, CPU time (and CasADi stats) of each NLP call."""
 
     def __init__(self, inner):
         self.inner = inner
-        self.calls: list[tuple[float, dict | None]] = []
+        self.calls: list[tuple[float, float, dict | None]] = []
 
     def solve(self, prob):
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         out = self.inner.solve(prob)
-        elapsed = time.perf_counter() - tic
+        wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
         stats = None
         if isinstance(self.inner, FM.CasadiSolver):
             stats = casadi_stats(self.inner, prob.fixed.shape[1])
-        self.calls.append((elapsed, stats))
+        self.calls.append((wall, cpu, stats))
         return out
 
 
@@ -194,13 +195,11 @@ def measure(
     solver = _Timed(FM.SOLVERS[kind](vehicles, offset, cfg))
     construct = time.perf_counter() - tic
     label = f"{n_params}p/{cfg.n_points}pts {kind}"
-    if kind == "casadi":  # the first call builds the NLP; one untimed warm-up per window
-        for i, w in enumerate(windows):
-            bar.set_description(f"{label} warm-up w{i}")
-            wall, *_ = timed_solve(solver, w, cfg, vehicles, offset)
-            if i == 0:
-                run.first_s = construct + wall
-            bar.update()
+    if kind == "casadi":  # the first call builds the NLP: untimed
+        bar.set_description(f"{label} build + first solve")
+        wall, *_ = timed_solve(solver, windows[0], cfg, vehicles, offset)
+        run.first_s = construct + wall
+        bar.update()
     for r in range(repeats):
         for i, w in enumerate(windows):
             bar.set_description(f"{label} rep {r + 1}/{repeats} w{i}")
@@ -214,8 +213,8 @@ def measure(
             run.rounds.append(len(calls))
             run.statuses.add(str(win.status))
             run.violations += len(bad)
-            run.nlp_calls += [c[0] for c in calls]
-            run.stats += [c[1] for c in calls if c[1] is not None]
+            run.nlp_calls += [(c[0], c[1]) for c in calls]
+            run.stats += [c[2] for c in calls if c[2] is not None]
             bar.update()
     return run
 
@@ -228,33 +227,54 @@ def objective_gap(a: Run, b: Run, windows) -> float:
     return max(gaps) if gaps else float("nan")
 
 
-def profile(run: Run, n_windows_solves: int) -> dict:
-    """Mean per window solve [s] of each CasADi stats component, wall and CPU, plus counts."""
-    if not run.stats or not n_windows_solves:
+def profile(run: Run) -> dict:
+    """Mean per window solve [s], wall and CPU, of each part of the CasADi solve.
+
+    The parts are ``solver.stats()``'s t_wall_*/t_proc_* entries, except that sqpmethod's
+    ``linesearch`` timer encloses the line search's own ``nlp_fg`` calls: it is shown as
+    ``linesearch - nlp_fg`` (its own work, a lower bound). ``rest`` is the NLP call's time
+    outside the stats (nlpsol argument handling, ``CasadiSolver.solve``'s parameter assembly
+    and stdout silencing); ``window`` is ``_solve_window``'s work around the NLP calls (slot
+    selection, every-pair collision and constraint check).
+    """
+    n = sum(len(v) for v in run.wall.values())
+    if not run.stats or not n:
         return {}
     keys = sorted({k[len("t_wall_") :] for s in run.stats for k in s if k.startswith("t_wall_")})
-    out: dict[str, dict[str, float]] = {}
+    parts: dict[str, dict[str, float]] = {}
     for key in keys:
-        wall = sum(float(s.get(f"t_wall_{key}", 0.0)) for s in run.stats)
-        proc = sum(float(s.get(f"t_proc_{key}", 0.0)) for s in run.stats)
-        calls = sum(int(s.get(f"n_call_{key}", 0)) for s in run.stats)
+        wall = sum(float(s.get(f"t_wall_{key}", 0.0)) for s in run.stats) / n
+        proc = sum(float(s.get(f"t_proc_{key}", 0.0)) for s in run.stats) / n
+        calls = sum(int(s.get(f"n_call_{key}", 0)) for s in run.stats) / n
         if wall or calls:
-            out[key] = {
-                "wall_s": wall / n_windows_solves,
-                "proc_s": proc / n_windows_solves,
-                "calls": calls / n_windows_solves,
-            }
-    iters = sum(int(s.get("iter_count", 0)) for s in run.stats) / n_windows_solves
-    in_stats = sum(v["wall_s"] for v in out.values())
-    nlp = sum(run.nlp_calls) / n_windows_solves
-    window = sum(sum(v) for v in run.wall.values()) / n_windows_solves
+            parts[key] = {"wall_s": wall, "proc_s": proc, "calls": calls}
+    if "linesearch" in parts and "nlp_fg" in parts:
+        ls, fg = parts.pop("linesearch"), parts["nlp_fg"]
+        parts["linesearch - nlp_fg"] = {
+            "wall_s": max(ls["wall_s"] - fg["wall_s"], 0.0),
+            "proc_s": max(ls["proc_s"] - fg["proc_s"], 0.0),
+            "calls": ls["calls"],
+        }
+    nlp_wall = sum(c[0] for c in run.nlp_calls) / n
+    nlp_cpu = sum(c[1] for c in run.nlp_calls) / n
+    window_wall = sum(sum(v) for v in run.wall.values()) / n
+    window_cpu = sum(sum(v) for v in run.cpu.values()) / n
+    parts["rest of the NLP call"] = {
+        "wall_s": nlp_wall - sum(v["wall_s"] for v in parts.values()),
+        "proc_s": nlp_cpu - sum(v["proc_s"] for v in parts.values()),
+        "calls": len(run.nlp_calls) / n,
+    }
+    parts["window: slots + full check"] = {
+        "wall_s": window_wall - nlp_wall,
+        "proc_s": window_cpu - nlp_cpu,
+        "calls": 1.0,
+    }
     return {
-        "components": out,
-        "sqp_iterations": iters,
-        "nlp_solves": len(run.nlp_calls) / n_windows_solves,
-        "wrapper_s": nlp - in_stats,  # CasadiSolver.solve + nlpsol call outside the stats
-        "window_overhead_s": window - nlp,  # slots, constraint check, poses around the NLP
-        "window_s": window,
+        "parts": parts,
+        "sqp_iterations": sum(int(s.get("iter_count", 0)) for s in run.stats) / n,
+        "nlp_solves": len(run.nlp_calls) / n,
+        "window_wall_s": window_wall,
+        "window_cpu_s": window_cpu,
     }
 
 
@@ -267,6 +287,11 @@ def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
     row["casadi_median_s"] = c_med
     row["slsqp_median_s"] = s_med
     row["ratio"] = s_med / c_med if casadi_run and slsqp_run else float("nan")
+    row["ratio_cpu"] = (
+        slsqp_run.median("cpu", common) / casadi_run.median("cpu", common)
+        if casadi_run and slsqp_run
+        else float("nan")
+    )
     row["objective_gap"] = (
         objective_gap(casadi_run, slsqp_run, common) if casadi_run and slsqp_run else float("nan")
     )
@@ -285,7 +310,7 @@ def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
         row[f"{kind}_objectives"] = [statistics.median(run.objective[i]) for i in common]
     row["nominal_min_gap_m"] = [windows[i].nominal_gap_m for i in common]
     if casadi_run:
-        row["casadi_profile"] = profile(casadi_run, len(casadi_run.pooled("wall", common)))
+        row["casadi_profile"] = profile(casadi_run)
     return row
 
 
@@ -347,26 +372,23 @@ def print_targets(rows: list[dict]) -> None:
 def print_profile(rows: list[dict]) -> None:
     for r in rows:
         prof = r.get("casadi_profile")
-        if r["n_points"] != 100 or not prof:
+        if not prof:
             continue
-        window = prof["window_s"]
+        wall, cpu = prof["window_wall_s"], prof["window_cpu_s"]
         print(
-            f"\nWhere the CasADi time goes: {r['n_params']} params, 100 points "
-            f"(mean per window solve: {_fmt_s(window)} wall, "
-            f"{prof['nlp_solves']:.2f} NLP solves, {prof['sqp_iterations']:.1f} SQP iterations)"
+            f"\nWhere the CasADi time goes: {r['n_params']} params, {r['n_points']} points, "
+            "mean per window "
+            f"solve ({prof['nlp_solves']:.2f} NLP solves, {prof['sqp_iterations']:.1f} SQP "
+            "iterations)"
         )
-        print(f"  {'part':34s} {'wall':>10} {'share':>6} {'CPU':>10} {'calls':>7}")
-        parts = sorted(prof["components"].items(), key=lambda kv: -kv[1]["wall_s"])
-        for key, v in parts:
+        print(f"  {'part':30s} {'wall':>10} {'share':>6} {'CPU':>10} {'share':>6} {'calls':>6}")
+        parts = prof["parts"].items()
+        for key, v in sorted(parts, key=lambda kv: -kv[1]["proc_s"]):
             print(
-                f"  {'stats t_*_' + key:34s} {_fmt_s(v['wall_s']):>10} "
-                f"{100 * v['wall_s'] / window:5.1f}% {_fmt_s(v['proc_s']):>10} {v['calls']:7.1f}"
+                f"  {key:30s} {_fmt_s(v['wall_s']):>10} {100 * v['wall_s'] / wall:5.1f}% "
+                f"{_fmt_s(v['proc_s']):>10} {100 * v['proc_s'] / cpu:5.1f}% {v['calls']:6.1f}"
             )
-        for label, key in (
-            ("nlpsol call outside stats, wrapper", "wrapper_s"),
-            ("window: slots, check, poses", "window_overhead_s"),
-        ):
-            print(f"  {label:34s} {_fmt_s(prof[key]):>10} {100 * prof[key] / window:5.1f}%")
+        print(f"  {'total (window solve)':30s} {_fmt_s(wall):>10} {'':6s} {_fmt_s(cpu):>10}")
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -378,7 +400,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "--slsqp-repeats", type=int, default=1, help="timed SLSQP solves per window (default 1)"
     )
     parser.add_argument(
-        "--quick", action="store_true", help="1000 points: first window only (both solvers)"
+        "--quick",
+        action="store_true",
+        help=f">= {QUICK_POINTS} points: the first window only, one timed solve per solver",
     )
     parser.add_argument(
         "--points", type=int, nargs="+", default=[100, 1000], help="samples per window"
@@ -409,10 +433,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     traj = default_trajectory()
     vehicles = full_scale()
     offset = tuple(float(v) for v in vehicles.nominal_offset())
-    reps = {"casadi": args.repeats, "slsqp": args.slsqp_repeats}
-    plan = []  # (n_params, n_points, windows)
+    plan = []  # (n_params, n_points, windows, repeats per solver)
     for n_points in args.points:
-        starts = args.windows[:1] if args.quick and n_points >= 1000 else args.windows
+        quick = args.quick and n_points >= QUICK_POINTS
+        starts = args.windows[:1] if quick else args.windows
+        reps = {"casadi": args.repeats, "slsqp": args.slsqp_repeats}
+        if quick:
+            reps = dict.fromkeys(reps, 1)
         windows = make_windows(traj, vehicles, offset, starts, args.window_m, n_points)
         for w in windows:
             if w.nominal_gap_m >= 0:
@@ -421,11 +448,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
                     file=sys.stderr,
                 )
         for n_params in args.params:
-            plan.append((n_params, n_points, windows))
-    total = sum(len(w) * (reps[k] + (k == "casadi")) for _, _, w in plan for k in args.solvers)
+            plan.append((n_params, n_points, windows, reps))
+    total = sum(len(w) * reps[k] + (k == "casadi") for *_, w, reps in plan for k in args.solvers)
     rows = []
     with _stdout_to_stderr(), tqdm(total=total, file=sys.stderr, unit="solve") as bar:
-        for n_params, n_points, windows in plan:
+        for n_params, n_points, windows, reps in plan:
             runs = {
                 kind: measure(kind, n_params, windows, reps[kind], vehicles, offset, bar)
                 for kind in args.solvers
@@ -440,7 +467,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
             f"Formation planner, eq. 13, order {ORDER}, {args.window_m:g} m windows of the "
             f"default path at +{', +'.join(f'{s:g}' for s in args.windows)} m; "
             f"{args.repeats} CasADi / {args.slsqp_repeats} SLSQP timed solves per window"
-            + (" (--quick: 1000 points on the first window only)" if args.quick else "")
+            + (
+                f" (--quick: >= {QUICK_POINTS} points: the first window, 1 timed solve)"
+                if args.quick
+                else ""
+            )
         )
         print_table(rows)
         print_targets(rows)

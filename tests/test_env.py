@@ -77,7 +77,12 @@ def test_registered_ids_and_light_package_import():
         assert env.spec.max_episode_steps == graincart.MAX_EPISODE_STEPS
     default = env.unwrapped.combine_trajectory
     assert graincart.MAX_EPISODE_STEPS * env.unwrapped.control_dt > default.duration
-    code = "import sys, graincart; assert 'pymunk' not in sys.modules; print(graincart.__version__)"
+    code = (
+        "import sys, gymnasium, graincart; assert 'pymunk' not in sys.modules; "
+        "gymnasium.make('GrainCart-v0').reset(seed=0); "
+        "assert 'stable_baselines3' not in sys.modules and 'pygame' not in sys.modules; "
+        "print(graincart.__version__)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "0.1.0"
 

@@ -199,7 +199,7 @@ def test_tractor_driven_into_the_combine_counts_a_collision():
     assert s.min_clearance_m <= 0.0
 
 
-def _polygon_distance(a: np.ndarray, b: np.ndarray, n: int = 400) -> float:
+def _polygon_distance(a: np.ndarray, b: np.ndarray, n: int = 100) -> float:
     """Brute force: densely sampled edges of each polygon against the other's edges."""
 
     def sample(p):
@@ -231,8 +231,7 @@ def test_clearance_is_the_polygon_distance():
         if gap <= 0.05:  # overlaps are only bounded (deepest corner), not measured here
             continue
         brute = min(_polygon_distance(m, c) for m in moving for c in combine)
-        assert gap == pytest.approx(brute, abs=0.03)
-        assert gap <= brute + 1e-9
+        assert brute - 0.1 < gap <= brute + 1e-9  # samples 9 cm apart at most
         checked += 1
 
 

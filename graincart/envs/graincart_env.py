@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import gymnasium as gym
-import numpy as np
-from gymnasium import spaces
 
 from graincart.envs.task import (
     FormationTask,
     Scenario,
+    box,
     check_render_mode,
     checked_action,
     tractor_observation_names,
@@ -184,8 +183,7 @@ class GrainCartEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
         n = len(tractor_observation_names(self.scenario.preview_points))
-        self.observation_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space, self.action_space = box(n), box(2)
         self._running = False
 
     @property

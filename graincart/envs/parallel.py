@@ -12,6 +12,7 @@ from graincart.envs.task import (
     COMBINE_REWARD_WEIGHTS,
     FormationTask,
     Scenario,
+    box,
     check_render_mode,
     check_weights,
     checked_action,
@@ -32,8 +33,7 @@ class _Combine:
     def __init__(self, task: FormationTask, speed_range: tuple[float, float], weights):
         self.task, self.speed_range, self.weights = task, speed_range, weights
         n = len(combine_observation_names(task.scenario.preview_points))
-        self.observation_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.observation_space, self.action_space = box(n), box(1)
 
     def control(self, action: list[float], controls: dict) -> None:
         """Trim a in [-1, 1] -> speed scale: 1 at 0, linear to each end of the range."""
@@ -54,8 +54,7 @@ class _Tractor:
     def __init__(self, task: FormationTask):
         self.task, self.weights = task, task.weights
         n = len(tractor_observation_names(task.scenario.preview_points))
-        self.observation_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space, self.action_space = box(n), box(2)
 
     def control(self, action: list[float], controls: dict) -> None:
         controls["action"] = tuple(action)

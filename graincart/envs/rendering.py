@@ -97,6 +97,10 @@ class Renderer:
             pygame.display.set_caption("GrainCart")
             self._clock = pygame.time.Clock()
 
+    def _px(self, reaches: float, least: int = 2) -> int:
+        """A stroke of ``reaches`` auger reaches in pixels, at least ``least``."""
+        return max(least, round(reaches * abs(self.vehicles.combine.spout_y) * self.px_per_m))
+
     def _screen(self, xy: np.ndarray) -> np.ndarray:
         """World points (N, 2) [m] to pixels (N, 2), y up."""
         w, h = self.size
@@ -129,7 +133,7 @@ class Renderer:
         pg.draw.lines(surf, PATH, False, self._screen(self._path).tolist(), 2)
 
         o = self._outlines
-        self._polygon(o["cart"]["tongue"], cart, OUTLINE, width=max(2, round(0.15 * self.px_per_m)))
+        self._polygon(o["cart"]["tongue"], cart, OUTLINE, width=self._px(0.02))
         self._polygon(o["cart"]["bin"], cart, CART)
         fill = s.cart_kg / v.cart.capacity_kg
         if fill > 0:  # grain heaped from the rear of the bin
@@ -148,17 +152,17 @@ class Renderer:
 
         c = v.combine
         auger = np.array([[c.auger_pivot_x, c.auger_pivot_y], [c.spout_x, c.spout_y]])
-        self._polygon(auger, combine, AUGER, width=max(2, round(0.35 * self.px_per_m)))
+        self._polygon(auger, combine, AUGER, width=self._px(0.05))
         mode = "idle" if not s.unloading else "transfer" if s.spout_inside else "spill"
         spout = self._screen(np.array([[s.spout_x, s.spout_y]]))[0]
-        pg.draw.circle(surf, SPOUT[mode], spout, max(3, round(0.4 * self.px_per_m)))
+        pg.draw.circle(surf, SPOUT[mode], spout, self._px(0.06, 3))
 
         self._bar(0, "tank", s.tank_kg / c.tank_capacity_kg)
         self._bar(1, "cart", fill)
         lines = (
             f"t = {s.time_s:6.1f} s",
-            f"transferred {s.transferred_kg:8.0f} kg",
-            f"spilled {s.spilled_kg:8.0f} kg",
+            f"transferred {s.transferred_kg:9,.1f} kg",
+            f"spilled {s.spilled_kg:9,.1f} kg",
             f"collisions {s.collisions}",
         )
         for i, text in enumerate(lines):

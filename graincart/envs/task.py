@@ -11,6 +11,7 @@ from os import PathLike
 from pathlib import Path
 
 import numpy as np
+from gymnasium import spaces
 from scipy.interpolate import BSpline
 
 from graincart.envs.world import MAX_SPEED_FACTOR, World, WorldState
@@ -48,6 +49,11 @@ COMBINE_REWARD_WEIGHTS = {
     "slowdown": -1.0,
 }
 """Default weights of the combine's reward terms (PettingZoo)."""
+
+
+def box(n: int) -> spaces.Box:
+    """``Box(-1, 1, (n,), float32)``: every observation and action space of the envs."""
+    return spaces.Box(-1.0, 1.0, (n,), np.float32)
 
 
 def check_render_mode(render_mode: str | None, metadata: dict) -> None:

@@ -203,10 +203,12 @@ class TrackTable:
         )
 
 
-def check_trajectory(vehicles: VehicleSet, trajectory, n: int = 2001) -> None:
-    """Raise :class:`WorldError` where the track is faster than ``MAX_SPEED_FACTOR *
-    combine.max_speed`` or turns tighter than ``MIN_TURN_RADIUS_WHEELBASES`` wheelbases."""
+def check_trajectory(vehicles: VehicleSet, trajectory, spacing_s: float = 0.1) -> None:
+    """Raise :class:`WorldError` where the track (sampled every ``spacing_s`` or finer) is
+    faster than ``MAX_SPEED_FACTOR * combine.max_speed`` or turns tighter than
+    ``MIN_TURN_RADIUS_WHEELBASES`` wheelbases."""
     c = vehicles.combine
+    n = max(2, math.ceil(trajectory.duration / spacing_s) + 1)
     t = np.asarray(trajectory.sample_times(n), float)
     speed = np.asarray(trajectory.speed(t), float)
     v_max = MAX_SPEED_FACTOR * c.max_speed

@@ -1,0 +1,301 @@
+"""Run policies on benchmark scenarios and write one results file per episode.
+
+:func:`run_episode` plays one episode and returns its result (:mod:`graincart.bench.results`);
+:func:`evaluate` runs every (policy, scenario, seed, episode) in a spawn-safe process pool and
+writes ``<policy>__<scenario>__seed<k>__ep<j>.json`` atomically under ``out_dir``.
+
+Policies are given as picklable specs ``(kind, path)``: ``("planner", None)`` is
+:class:`~graincart.agents.planner_policy.FlatnessPlannerPolicy`; any other kind (``"ppo"``,
+``"residual"``, ...) is loaded from ``path`` by ``graincart.agents.loading.load_policy(kind,
+path, env)`` (see :func:`load_policy`). Policies are built in the worker, never pickled.
+
+Seeds: episode 0 of seed ``k`` resets the env with ``seed=k``; episode ``j > 0`` with a seed
+derived from ``(k, j)`` by :func:`reset_seed`, so every entry is reproducible on its own.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import multiprocessing
+import os
+import re
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from graincart.bench.metrics import EpisodeAccumulator
+from graincart.bench.results import build_result, write_result
+from graincart.bench.scenarios import Scenario, check_eval_seeds, resolve
+
+PLANNER = "planner"
+LEARNED_KINDS = ("ppo", "residual")
+"""Policy kinds loaded from a model file through ``graincart.agents.loading``."""
+POLICY_KINDS = (PLANNER, *LEARNED_KINDS)
+LOADING_MODULE = "graincart.agents.loading"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+class EvaluationError(ValueError):
+    """Invalid evaluation arguments, or a run that failed (the message names the run)."""
+
+
+class PolicySpec(NamedTuple):
+    """A picklable policy description: ``kind`` and model ``path`` (None for the planner)."""
+
+    kind: str
+    path: str | None = None
+
+
+def policy_spec(spec: PolicySpec | tuple | str) -> PolicySpec:
+    """Check ``spec`` (``(kind, path)``, ``"planner"`` or ``"kind:path"``) before running.
+
+    Raises :class:`EvaluationError` for an unknown kind, a planner with a path, a learned
+    policy without an existing model file; ``NotImplementedError`` if learned policies
+    cannot be loaded yet.
+    """
+    if isinstance(spec, str):
+        kind, _, path = spec.partition(":")
+        spec = (kind, path or None)
+    try:
+        kind, path = spec
+    except (TypeError, ValueError):
+        raise EvaluationError(
+            f"policy spec must be (kind, path), 'planner' or 'kind:path', got {spec!r}"
+        ) from None
+    if kind not in POLICY_KINDS:
+        raise EvaluationError(f"unknown policy kind {kind!r}; valid: {', '.join(POLICY_KINDS)}")
+    if kind == PLANNER:
+        if path is not None:
+            raise EvaluationError(f"the planner policy takes no model path, got {path!r}")
+        return PolicySpec(kind, None)
+    if path is None or not Path(path).is_file():
+        raise EvaluationError(f"{kind} policy: model file {path!r} not found")
+    _loading_module()
+    return PolicySpec(kind, str(Path(path).resolve()))
+
+
+def _loading_module():
+    try:
+        return importlib.import_module(LOADING_MODULE)
+    except ModuleNotFoundError as error:
+        if error.name != LOADING_MODULE:
+            raise
+        raise NotImplementedError(f"RL policies: {LOADING_MODULE} not available yet") from None
+
+
+def load_policy(kind: str, path: str, env):
+    """A learned policy for ``env``, via ``graincart.agents.loading.load_policy(kind, path, env)``.
+
+    The returned object needs an SB3-style ``predict(obs, deterministic=True) -> (action,
+    state)``. Raises ``NotImplementedError`` while that module does not exist.
+    """
+    return _loading_module().load_policy(kind, path, env)
+
+
+def make_policy(spec: PolicySpec | tuple | str, env):
+    """The policy of ``spec`` for the made ``env``."""
+    kind, path = policy_spec(spec)
+    if kind == PLANNER:
+        from graincart.agents.planner_policy import FlatnessPlannerPolicy
+
+        return FlatnessPlannerPolicy(env)
+    return load_policy(kind, path, env)
+
+
+def reset_seed(seed: int, episode: int) -> int:
+    """The env seed of ``episode`` under ``seed``: ``seed`` itself for episode 0."""
+    if episode == 0:
+        return seed
+    return int(np.random.SeedSequence(seed, spawn_key=(episode,)).generate_state(1)[0])
+
+
+def _limit_threads() -> None:
+    """One BLAS/torch thread per worker (the pool already uses the cores)."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+def run_episode(
+    policy_factory: Callable[[Any], Any],
+    scenario: Scenario | str,
+    seed: int,
+    *,
+    episode: int = 0,
+    policy_info: Mapping[str, Any] | None = None,
+    command: list[str] | None = None,
+) -> dict[str, Any]:
+    """Play one episode of ``scenario`` with ``policy_factory(env)``; returns the result dict.
+
+    ``policy_info`` is the result's ``policy`` block ({name, kind, path}; default: the
+    factory's name, kind "custom"). The mean ``predict`` wall-clock time per step is
+    recorded as ``planner_ms_per_step`` for kind "planner", else ``policy_ms_per_step``.
+    ``command`` defaults to this process's command line.
+    """
+    (scenario,) = resolve(scenario)
+    if policy_info is None:
+        name = getattr(policy_factory, "__name__", type(policy_factory).__name__)
+        policy_info = {"name": name, "kind": "custom", "path": None}
+    env = scenario.make_env()
+    try:
+        policy = policy_factory(env)
+        _limit_threads()
+        dt_s = env.unwrapped.control_dt
+        accumulator = EpisodeAccumulator()
+        obs, _ = env.reset(seed=reset_seed(seed, episode))
+        done = False
+        while not done:
+            start = time.perf_counter()
+            action, _ = policy.predict(obs, deterministic=True)
+            compute_s = time.perf_counter() - start
+            obs, _, terminated, truncated, info = env.step(action)
+            accumulator.add_step(info, dt_s, compute_s)
+            done = terminated or truncated
+    finally:
+        env.close()
+    metrics = accumulator.episode_metrics()
+    ms = metrics["compute_ms_per_step"]
+    planner = policy_info["kind"] == PLANNER
+    return build_result(
+        policy=dict(policy_info),
+        scenario=scenario.to_result(),
+        seed=seed,
+        episode=episode,
+        metrics=metrics,
+        compute={
+            "planner_ms_per_step": ms if planner else None,
+            "policy_ms_per_step": None if planner else ms,
+        },
+        command=command,
+    )
+
+
+def result_name(policy: str, scenario: str, seed: int, episode: int) -> str:
+    """The results file name of one run."""
+    return f"{policy}__{scenario}__seed{seed}__ep{episode}.json"
+
+
+class _Run(NamedTuple):
+    policy: str
+    spec: PolicySpec
+    scenario: Scenario
+    seed: int
+    episode: int
+    path: Path
+    command: list[str]
+
+
+def _execute(run: _Run) -> str:
+    """Worker: play one run and write its file."""
+    result = run_episode(
+        functools.partial(make_policy, run.spec),
+        run.scenario,
+        run.seed,
+        episode=run.episode,
+        policy_info={"name": run.policy, "kind": run.spec.kind, "path": run.spec.path},
+        command=run.command,
+    )
+    return str(write_result(run.path, result))
+
+
+def _init_worker() -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    _limit_threads()
+
+
+def _plan_runs(policies, scenarios, seeds, episodes, out_dir, command) -> list[_Run]:
+    if not isinstance(policies, Mapping) or not policies:
+        raise EvaluationError("policies must be a non-empty dict {name: (kind, path)}")
+    specs = {}
+    for name, spec in policies.items():
+        if not isinstance(name, str) or not _NAME.match(name) or "__" in name:
+            raise EvaluationError(
+                f"policy name {name!r}: use letters, digits, '.', '-', '_' (no '__')"
+            )
+        specs[name] = policy_spec(spec)
+    scenarios = resolve(scenarios)
+    seeds = check_eval_seeds(seeds)
+    if not seeds:
+        raise EvaluationError("no seeds given")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise EvaluationError(f"episodes must be an int >= 1, got {episodes!r}")
+    out_dir = Path(out_dir)
+    return [
+        _Run(name, spec, s, seed, ep, out_dir / result_name(name, s.name, seed, ep), command)
+        for name, spec in specs.items()
+        for s in scenarios
+        for seed in dict.fromkeys(seeds)
+        for ep in range(episodes)
+    ]
+
+
+def evaluate(
+    policies: Mapping[str, PolicySpec | tuple | str],
+    scenarios: str | Scenario | Iterable[str | Scenario],
+    seeds: Iterable[int],
+    episodes: int,
+    out_dir: str | os.PathLike,
+    *,
+    workers: int = 2,
+    progress: bool = True,
+    command: list[str] | None = None,
+) -> list[Path]:
+    """Run every (policy, scenario, seed, episode) and write its results file; returns the paths.
+
+    ``policies`` maps result names to specs (:func:`policy_spec`); ``scenarios`` as for
+    :func:`~graincart.bench.scenarios.resolve`; ``seeds`` must be evaluation seeds
+    (:func:`~graincart.bench.scenarios.check_eval_seeds`). Everything is checked before any
+    run starts. ``workers`` processes (spawned) run the episodes; ``workers=0`` runs them in
+    this process. ``command`` (default: this process's command line) is recorded in every
+    file. Paths are returned in run order (policy, scenario, seed, episode). The first failing
+    run cancels the rest and raises :class:`EvaluationError` naming it.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise EvaluationError(f"workers must be an int >= 0, got {workers!r}")
+    command = list(sys.orig_argv if command is None else command)
+    runs = _plan_runs(policies, scenarios, seeds, episodes, out_dir, command)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(runs), desc="evaluate", unit="ep", disable=not progress)
+    try:
+        if workers == 0:
+            for run in runs:
+                _checked(run, lambda run=run: _execute(run))
+                bar.update()
+        else:
+            _run_pool(runs, workers, bar)
+    finally:
+        bar.close()
+    return [run.path for run in runs]
+
+
+def _describe(run: _Run) -> str:
+    return f"{run.policy} on {run.scenario.name}, seed {run.seed}, episode {run.episode}"
+
+
+def _checked(run: _Run, call: Callable[[], Any]) -> Any:
+    try:
+        return call()
+    except Exception as error:
+        raise EvaluationError(f"run {_describe(run)} failed: {error!r}") from error
+
+
+def _run_pool(runs: list[_Run], workers: int, bar) -> None:
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(runs)), mp_context=context, initializer=_init_worker
+    )
+    try:
+        futures = {pool.submit(_execute, run): run for run in runs}
+        for future in as_completed(futures):
+            _checked(futures[future], future.result)
+            bar.update()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)

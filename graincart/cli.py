@@ -1,0 +1,860 @@
+"""Command line: ``graincart plan`` (a formation plan on a track) and ``graincart demo``.
+
+``graincart plan`` plans the cart's formation along a combine track (a yield-monitor file,
+or the embedded synthetic finishing pass), simulates the combine and the tractor with its
+cart tracking their references (kinematic, Samson controller, k1 = k2 = k3 = 0.5) and
+writes ``summary.json`` with figs 7, 8 and the trajectories as PNGs beside it.
+
+``graincart demo`` reproduces Hao et al. (2004): the full-scale formation on the finishing
+pass (figs 7, 8, table 1) and the laboratory experiment from the paper's initial
+conditions (table 1). The demo is a sequence of steps (:data:`DEMO_STEPS`); each writes
+into its own folder and returns its part of the combined summary.
+
+Exit codes: 0 feasible, 2 infeasible (the summary lists the violations), 1 bad input (one
+line ``graincart: error: ...`` on stderr).
+
+Heavy modules (numpy, scipy, CasADi, matplotlib) load inside the commands only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import shlex
+import sys
+import textwrap
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PROG = "graincart"
+
+DEFAULT_TRACK = "embedded default: graincart.field.synthetic.default_trajectory()"
+"""How the summary names the embedded default track (the synthetic finishing pass)."""
+
+WINDOWS_M = {"full-scale": (100.0, 50.0), "lab": (10.0, 5.0)}
+"""Receding-window length and advance [m] of ``graincart plan`` per preset."""
+
+SIM_DT = 0.05
+"""Simulation step [s]."""
+
+MAX_LISTED_VIOLATIONS = 200
+
+PAPER_TABLE1 = {
+    "combine": {"x": 0.24, "y": 0.50},
+    "cart": {"x": 1.30, "y": 0.75},
+    "tractor": {"x": 1.65, "y": 0.77},
+}
+"""Table 1 of Hao et al. (2004): mean error [%] of the laboratory robots ("trailer" = cart)."""
+
+PAPER_LAB_INITIAL = {
+    "combine": (0.0, 0.0, 1.06),
+    # The paper prints (x_t, y_t, theta_t) = (-0.68, -0.19, 1.22) for the tractor and
+    # (x_p, y_p, theta_p) = (-0.48, 0.35, 1.12) for the trailer; the labels are swapped:
+    # the kingpin tractor sits l ahead of the trailer axle along the trailer heading, and
+    # (-0.68, -0.19) + 0.576 (cos 1.22, sin 1.22) = (-0.48, 0.35).
+    "cart": (-0.68, -0.19, 1.22),
+    "tractor": (-0.48, 0.35, 1.12),
+}
+"""The lab's initial conditions at t = 0 (positions [m], headings [rad])."""
+
+LAB_SCALE = 0.1
+"""The lab is 10 % scale: lengths x 0.1, times x sqrt(0.1) (Froude), as the lab preset."""
+
+
+class CliError(ValueError):
+    """Bad command-line input; the message names the file or parameter."""
+
+
+class _UsageError(Exception):
+    """An argparse usage error, reported as one line with exit code 1."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise _UsageError(message)
+
+
+# --------------------------------------------------------------------------------------
+# Parser
+# --------------------------------------------------------------------------------------
+
+
+def _wrap(text: str) -> str:
+    return textwrap.fill(text, 79)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``graincart`` argument parser with its ``plan`` and ``demo`` subcommands."""
+    from graincart.vehicles import PRESETS
+
+    formatter = argparse.RawDescriptionHelpFormatter
+    parser = _Parser(
+        prog=PROG,
+        formatter_class=formatter,
+        description=_wrap(
+            "GrainCart: differential-flatness formation following of a tractor and grain "
+            "cart beside a harvesting combine (Hao, Laxton, Benson & Agrawal, Trans. ASAE "
+            "47(3), 2004)."
+        ),
+        epilog=(
+            "examples:\n"
+            "  graincart demo --out demo\n"
+            "  graincart plan --out plan                      # the embedded finishing pass\n"
+            "  graincart plan --track field.zip --pass 3 --out pass3\n"
+            "  graincart plan --track field.csv --window 100 250 --preset full-scale\n"
+            "\n"
+            "exit codes: 0 feasible plan, 2 infeasible plan (summary.json lists the\n"
+            "violations), 1 bad input."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    plan = sub.add_parser(
+        "plan",
+        formatter_class=formatter,
+        help="plan the formation on a combine track, simulate tracking, write figures",
+        description=_wrap(
+            "Plan the cart's deviation from its nominal offset beside the combine (eq. 13: "
+            "no collision, steering and hitch within pi/3, the auger spout over the cart), "
+            "in receding windows along the track; simulate the combine and the tractor "
+            "with its cart tracking their references (kinematic, Samson controller, "
+            "k1 = k2 = k3 = 0.5); write OUT/summary.json, OUT/fig7.png (snapshots before "
+            "and after optimisation), OUT/fig8.png (spout distance, hitch angle) and "
+            "OUT/trajectories.png."
+        ),
+        epilog=_wrap(
+            "Tracks (shapefile, .zip, CSV, Ag Leader text) are cleaned and split into parts "
+            "at logging gaps and position jumps; a multi-part track needs --pass, --window "
+            "or --part. Times are seconds from the track's first kept fix."
+        )
+        + "\n\nexit codes: 0 feasible, 2 infeasible (summary.json lists the violations), "
+        "1 bad input.",
+    )
+    plan.add_argument(
+        "--track",
+        metavar="FILE",
+        help="yield-monitor file; default: the embedded synthetic finishing pass",
+    )
+    which = plan.add_mutually_exclusive_group()
+    which.add_argument(
+        "--pass",
+        dest="pass_index",
+        metavar="N",
+        type=int,
+        help="plan the N-th detected harvesting pass (0-based)",
+    )
+    which.add_argument(
+        "--window",
+        nargs=2,
+        type=float,
+        metavar=("T0", "T1"),
+        help="plan the fixes between T0 and T1 [s from the track's first point]",
+    )
+    plan.add_argument(
+        "--part", type=int, metavar="N", help="restrict to the N-th part of the track (0-based)"
+    )
+    plan.add_argument(
+        "--preset",
+        default="full-scale",
+        choices=sorted(PRESETS),
+        help="vehicle preset (default: %(default)s)",
+    )
+    plan.add_argument(
+        "--window-m",
+        type=float,
+        metavar="M",
+        help="receding planning window [m] (default: 100 full-scale, 10 lab; 0: one window)",
+    )
+    plan.add_argument(
+        "--commit-m",
+        type=float,
+        metavar="M",
+        help="how far each window advances [m] (default: half the window)",
+    )
+    plan.add_argument(
+        "--out",
+        default="graincart-plan",
+        metavar="DIR",
+        help="output folder (default: %(default)s)",
+    )
+    plan.add_argument("--quiet", action="store_true", help="no progress bar")
+    plan.set_defaults(func=cmd_plan)
+
+    demo = sub.add_parser(
+        "demo",
+        formatter_class=formatter,
+        help="reproduce the paper: full-scale finishing pass and the lab experiment",
+        description=_wrap(
+            "Reproduce Hao et al. (2004) on the embedded synthetic field. full-scale: the "
+            "full-scale preset on the finishing pass (fig. 7 snapshots, fig. 8 constraints, "
+            "table 1 tracking errors). lab: the 10 % scale robots from the paper's initial "
+            "conditions (x_c, y_c, theta_c) = (0, 0, 1.06), trailer (-0.68, -0.19, 1.22), "
+            "tractor (-0.48, 0.35, 1.12) on the finishing pass scaled to the lab, table 1; "
+            "the lab preset is adapted to fit the paper's initial formation (listed in "
+            "OUT/lab/summary.json, vehicle_changes). Writes OUT/full-scale/*, OUT/lab/* and "
+            "OUT/summary.json combining both."
+        ),
+    )
+    demo.add_argument(
+        "--out",
+        default="graincart-demo",
+        metavar="DIR",
+        help="output folder (default: %(default)s)",
+    )
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``graincart`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except _UsageError as err:
+        return _fail(str(err))
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    args.argv = argv
+    try:
+        return args.func(args)
+    except ValueError as err:
+        if not type(err).__module__.startswith("graincart"):
+            raise
+        return _fail(str(err))
+    except OSError as err:
+        return _fail(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
+
+
+def _fail(message: str) -> int:
+    line = " ".join(str(message).split())  # one line
+    print(f"{PROG}: error: {line}", file=sys.stderr)
+    return 1
+
+
+def _command_line(args) -> str:
+    return shlex.join([PROG, *args.argv])
+
+
+# --------------------------------------------------------------------------------------
+# One case: plan, simulate, figures, summary
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class Case:
+    """What one plan-and-simulate run needs.
+
+    Attributes:
+        name: label (progress bar, figure titles).
+        trajectory: the combine's :class:`~graincart.field.Trajectory`.
+        vehicles: the :class:`~graincart.vehicles.VehicleSet`.
+        config: the :class:`~graincart.planners.formation.PlannerConfig`.
+        offset: (dx, dy) [m] of eqs 6-7; None: the vehicles' nominal offset.
+        initial: simulation start poses: ``{"tractor": (x, y, theta, theta_cart),
+            "combine": (x, y, theta)}``; a unit missing starts on its reference.
+        info: extra summary entries (track source, selection, ...).
+    """
+
+    name: str
+    trajectory: object
+    vehicles: object
+    config: object
+    offset: tuple[float, float] | None = None
+    initial: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+
+@dataclass
+class CaseResult:
+    summary: dict
+    plan: object
+    sims: dict
+
+
+def _progress_bar(name: str, total: float, quiet: bool):
+    """A tqdm bar on stderr fed by plan_formation's progress(done_m, total_m)."""
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=round(total, 1),
+        desc=f"planning {name}",
+        unit="m",
+        file=sys.stderr,
+        disable=quiet,
+        leave=True,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} m [{elapsed}]",
+    )
+
+    def update(done_m: float, total_m: float) -> None:
+        bar.total = round(total_m, 1)
+        bar.n = round(done_m, 1)
+        bar.refresh()
+
+    return bar, update
+
+
+def plan_case(case: Case, quiet: bool = False):
+    """:func:`plan_formation` with a progress bar; CasADi's banner is kept off stdout."""
+    from graincart.planners.formation import plan_formation
+
+    bar, update = _progress_bar(case.name, case.trajectory.length, quiet)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            return plan_formation(
+                case.trajectory,
+                case.vehicles,
+                offset=case.offset,
+                config=case.config,
+                progress=update,
+            )
+    finally:
+        bar.close()
+
+
+def _reference(times, states):
+    from graincart.planners.tracking import VehicleReference
+
+    return VehicleReference.from_arrays(
+        times, states.x, states.y, states.theta, states.speed, states.yaw_rate
+    )
+
+
+def simulate_case(plan, initial: dict) -> tuple[dict, dict]:
+    """Simulate the combine and the tractor with its cart on the plan's references.
+
+    Returns ({"combine": SimResult, "tractor": SimResult}, references by vehicle).
+    """
+    import numpy as np
+
+    from graincart.planners.figures import planned_span
+    from graincart.planners.tracking import simulate
+
+    t0, t1 = planned_span(plan)
+    n = max(1000, int(math.ceil((t1 - t0) / SIM_DT * 2)) + 1)
+    times = np.linspace(t0, t1, n)
+    st = plan.states(times)
+    refs = {
+        "combine": _reference(times, st.combine),
+        "cart": _reference(times, st.cart),
+        "tractor": _reference(times, st.tractor),
+    }
+    dt = min(SIM_DT, (t1 - t0) / 10)
+    sims = {
+        "combine": simulate(
+            plan.vehicles, refs["combine"], unit="combine", initial=initial.get("combine"), dt=dt
+        ),
+        "tractor": simulate(
+            plan.vehicles,
+            refs["tractor"],
+            unit="tractor",
+            cart_ref=refs["cart"],
+            initial=initial.get("tractor"),
+            dt=dt,
+        ),
+    }
+    return sims, refs
+
+
+def tracking_errors(sims: dict, refs: dict) -> dict:
+    """Table 1: mean error [%] in x and y of each vehicle (None where undefined)."""
+    import numpy as np
+
+    from graincart.planners.tracking import TrackingError, tracking_error_pct
+
+    actual = {
+        "combine": sims["combine"],
+        "cart": sims["tractor"],
+        "tractor": sims["tractor"],
+    }
+    out = {}
+    for name, sim in actual.items():
+        xy = sim.cart if name == "cart" else sim.pose
+        ref = np.column_stack(refs[name].at(sim.t)[:2])
+        try:
+            out[name] = tracking_error_pct(xy[:, :2], ref)
+        except TrackingError:
+            out[name] = None
+    return out
+
+
+def _round_list(values, ndigits: int = 3) -> list[float]:
+    return [round(float(v), ndigits) for v in values]
+
+
+def _max(values) -> float:
+    import numpy as np
+
+    return float(np.nanmax(np.abs(values)))
+
+
+def run_case(case: Case, out_dir: Path, *, quiet: bool = False, command: str = "") -> CaseResult:
+    """Plan, simulate (when feasible), draw the figures and write ``summary.json``."""
+    import numpy as np
+
+    from graincart.planners import figures
+    from graincart.planners.formation import pair_gaps
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plan = plan_case(case, quiet)
+    v = plan.vehicles
+    t_eval = figures.evaluation_times(plan)
+    nominal = plan.states(t_eval, nominal=True)
+    optimised = plan.states(t_eval)
+    hits_nominal = plan.collision_times(t_eval, nominal=True)
+    hits_optimised = plan.collision_times(t_eval)
+    qx, qy = plan.deviation_jets(plan.trajectory.sigma(t_eval), order=0)
+    deviation = np.hypot(qx[0], qy[0])
+
+    sims, refs, errors, sim_summary = {}, {}, None, None
+    if plan.feasible:
+        sims, refs = simulate_case(plan, case.initial)
+        errors = tracking_errors(sims, refs)
+        tractor = sims["tractor"]
+        _, sim_spout = figures.simulated_spout_distance(plan, sims["combine"], tractor)
+        from graincart.planners.formation import Poses
+
+        ct = tractor.t
+        comb = sims["combine"]
+        sim_poses = Poses(
+            combine=np.column_stack(
+                [np.interp(ct, comb.t, comb.pose[:, 0]), np.interp(ct, comb.t, comb.pose[:, 1])]
+            ),
+            combine_heading=np.interp(ct, comb.t, comb.pose[:, 2]),
+            cart=tractor.cart[:, :2],
+            cart_heading=tractor.cart[:, 2],
+            tractor=tractor.pose[:, :2],
+            tractor_heading=tractor.pose[:, 2],
+        )
+        gaps, _ = pair_gaps(sim_poses, v)
+        sim_hits = ct[gaps.min(axis=1) < 0]
+        sim_summary = {
+            "dt_s": round(float(tractor.t[1] - tractor.t[0]), 6),
+            "controller": "Samson & Ait-Abderrahim (1991), eqs 30-31, k1 = k2 = k3 = 0.5",
+            "model": f"kinematic, tractor_model={v.tractor_model!r}, mount={v.mount!r}",
+            "initial": {
+                "combine": _round_list(comb.pose[0], 4),
+                "tractor": _round_list(tractor.pose[0], 4),
+                "cart": _round_list(tractor.cart[0], 4),
+            },
+            "max_abs_steer_rad": _max(tractor.steer),
+            "max_abs_hitch_rad": _max(tractor.hitch),
+            "max_spout_to_cart_m": _max(sim_spout),
+            "collisions": _round_list(sim_hits),
+        }
+
+    paths = {
+        "fig7": figures.figure7(plan, out_dir / "fig7.png", t_eval=t_eval),
+        "fig8": figures.figure8(plan, out_dir / "fig8.png", t_eval=t_eval, sims=sims),
+        "trajectories": figures.trajectories_figure(
+            plan, out_dir / "trajectories.png", t_eval=t_eval, sims=sims
+        ),
+    }
+
+    violations = [str(x) for x in plan.violations]
+    summary = {
+        "name": case.name,
+        "command": command,
+        "preset": v.name,
+        **case.info,
+        "trajectory": {
+            "name": plan.trajectory.name,
+            "t_start_s": plan.trajectory.t_start,
+            "t_end_s": plan.trajectory.t_end,
+            "duration_s": plan.trajectory.duration,
+            "length_m": plan.trajectory.length,
+        },
+        "feasible": bool(plan.feasible),
+        "violations": violations[:MAX_LISTED_VIOLATIONS],
+        "violations_total": len(violations),
+        "violations_by_constraint": dict(
+            Counter(x.constraint for x in plan.violations).most_common()
+        ),
+        "n_points": plan.config.n_points,
+        "n_windows": len(plan.windows),
+        "n_params": plan.n_params,
+        "solve_time_s": plan.solve_time_s,
+        "solver": plan.config.solver,
+        "solver_status": sorted({w.status for w in plan.windows}),
+        "planner_config": {
+            "order": plan.config.order,
+            "fixed_start": plan.config.fixed_start,
+            "window_m": plan.config.window_m,
+            "commit_m": plan.config.commit_m,
+        },
+        "offset_m": list(plan.offset),
+        "coefficients": [
+            {
+                "sigma0_m": w.sigma0,
+                "sigma1_m": w.sigma1,
+                "a": list(map(float, w.coeffs[: plan.config.n_coeffs])),
+                "b": list(map(float, w.coeffs[plan.config.n_coeffs :])),
+            }
+            for w in plan.windows
+        ],
+        "samples_checked": len(t_eval),
+        "sample_step_s": round(float(t_eval[1] - t_eval[0]), 6) if len(t_eval) > 1 else 0.0,
+        "collisions_nominal": _round_list(hits_nominal),
+        "collisions_optimised": _round_list(hits_optimised),
+        "max_abs_steer_rad": _max(optimised.tractor.steer),
+        "max_abs_hitch_rad": _max(optimised.hitch),
+        "max_spout_to_cart_m": _max(figures.spout_distance(optimised)),
+        "max_deviation_m": _max(deviation),
+        "radius_R_m": v.deviation_radius,
+        "limits": {
+            "max_steer_rad": v.tractor.max_steer,
+            "max_hitch_rad": v.max_hitch,
+            "spout_radius_m": v.cart.spout_radius,
+            "deviation_radius_m": v.deviation_radius,
+        },
+        "nominal": {
+            "max_abs_steer_rad": _max(nominal.tractor.steer),
+            "max_abs_hitch_rad": _max(nominal.hitch),
+            "max_spout_to_cart_m": _max(figures.spout_distance(nominal)),
+        },
+        "tracking_error_pct": errors,
+        "simulation": sim_summary,
+        "figures": {k: p.name for k, p in paths.items()},
+    }
+    write_json(out_dir / "summary.json", summary)
+    return CaseResult(summary=summary, plan=plan, sims=sims)
+
+
+def _jsonable(value):
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [_jsonable(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: Path, data: dict) -> None:
+    Path(path).write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+
+
+def _report(summary: dict, path: Path) -> None:
+    """One line per case on stdout."""
+    state = "feasible" if summary["feasible"] else "INFEASIBLE"
+    errors = summary.get("tracking_error_pct") or {}
+    err = ", ".join(f"{k} {e['x']:.2f}/{e['y']:.2f}" for k, e in errors.items() if e is not None)
+    print(
+        f"{summary['name']}: {state}; collisions nominal {len(summary['collisions_nominal'])}, "
+        f"optimised {len(summary['collisions_optimised'])} of {summary['samples_checked']} "
+        f"samples; solve {summary['solve_time_s']:.2f} s"
+        + (f"; tracking error x/y [%]: {err}" if err else "")
+        + f" -> {path}"
+    )
+
+
+# --------------------------------------------------------------------------------------
+# graincart plan
+# --------------------------------------------------------------------------------------
+
+
+def _select_track(args):
+    """(trajectory, info) for --track/--pass/--window/--part, or the embedded default."""
+    from graincart.field import TrackError, load_track
+    from graincart.field.synthetic import default_trajectory
+
+    if args.track is None:
+        if args.pass_index is not None or args.part is not None:
+            raise CliError("--pass and --part need --track FILE (the default is one pass)")
+        traj = default_trajectory()
+        selection = None
+        if args.window is not None:
+            t0, t1 = args.window
+            if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1 <= traj.duration):
+                raise CliError(
+                    f"--window {t0:g} {t1:g}: needs 0 <= T0 < T1 <= {traj.duration:g} s "
+                    f"(the embedded default lasts {traj.duration:g} s)"
+                )
+            traj = traj.window(traj.t_start + t0, traj.t_start + t1)
+            selection = {"window_s": [t0, t1]}
+        return traj, {"source": DEFAULT_TRACK, "selection": selection, "n_fixes": None}
+
+    path = Path(args.track)
+    if not path.exists():
+        raise CliError(f"--track {args.track}: file not found")
+    track = load_track(path)
+    selection = {}
+    kwargs = {}
+    if args.part is not None:
+        kwargs["part"] = args.part
+        selection["part"] = args.part
+    if args.pass_index is not None:
+        kwargs["pass_index"] = args.pass_index
+        selection["pass"] = args.pass_index
+    if args.window is not None:
+        t0, t1 = args.window
+        kwargs["window"] = (float(track.t[0]) + t0, float(track.t[0]) + t1)
+        selection["window_s"] = [t0, t1]
+    flags = " ".join(
+        f"--{name} {value}"
+        for name, value in (
+            ("part", args.part),
+            ("pass", args.pass_index),
+            ("window", None if args.window is None else " ".join(f"{t:g}" for t in args.window)),
+        )
+        if value is not None
+    )
+    try:
+        chosen = track.select(**kwargs) if kwargs else track
+    except TrackError as err:
+        raise CliError(f"{flags}: {err}") from err
+    if chosen.n_parts > 1:
+        n_passes = sum(s.kind == "pass" for s in track.segments())
+        what = "the track" if not kwargs else f"the selection {flags}"
+        raise CliError(
+            f"{args.track}: {what} has {chosen.n_parts} parts (split at logging gaps or "
+            f"position jumps; fixes at t = {track.t[0]:.0f}..{track.t[-1]:.0f} s); pick one "
+            f"with --pass N (0..{n_passes - 1}), --window T0 T1 or --part N "
+            f"(0..{track.n_parts - 1})"
+        )
+    traj = chosen.trajectory()
+    info = {
+        "source": str(path),
+        "selection": selection or None,
+        "n_fixes": len(chosen),
+        "track_t_s": [float(chosen.t[0]), float(chosen.t[-1])],
+        "swath_width_m": chosen.swath_width_m,
+        "crs": chosen.crs,
+    }
+    return traj, info
+
+
+def _planner_config(args, preset_name: str):
+    from graincart.planners.formation import PlannerConfig
+
+    window, commit = WINDOWS_M.get(preset_name, WINDOWS_M["full-scale"])
+    if args.window_m is not None:
+        if not (math.isfinite(args.window_m) and args.window_m >= 0):
+            raise CliError(f"--window-m {args.window_m:g}: must be >= 0 (0: one window)")
+        window, commit = (args.window_m or None), None
+    if args.commit_m is not None:
+        if not (math.isfinite(args.commit_m) and args.commit_m > 0):
+            raise CliError(f"--commit-m {args.commit_m:g}: must be > 0")
+        if window is None:
+            raise CliError("--commit-m needs a receding window (--window-m > 0)")
+        if args.commit_m > window:
+            raise CliError(f"--commit-m {args.commit_m:g} exceeds the window {window:g} m")
+        commit = args.commit_m
+    return PlannerConfig(window_m=window, commit_m=commit)
+
+
+def cmd_plan(args) -> int:
+    """``graincart plan``: exit 0 feasible, 2 infeasible."""
+    from graincart.vehicles import preset
+
+    vehicles = preset(args.preset)
+    traj, info = _select_track(args)
+    case = Case(
+        name=f"{vehicles.name}",
+        trajectory=traj,
+        vehicles=vehicles,
+        config=_planner_config(args, vehicles.name),
+        info=info,
+    )
+    out = Path(args.out)
+    result = run_case(case, out, quiet=args.quiet, command=_command_line(args))
+    _report(result.summary, out / "summary.json")
+    return 0 if result.summary["feasible"] else 2
+
+
+# --------------------------------------------------------------------------------------
+# graincart demo
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class DemoContext:
+    """Shared by the demo steps: arguments, output root and the results so far."""
+
+    args: argparse.Namespace
+    out: Path
+    results: dict = field(default_factory=dict)  # step name -> CaseResult (or anything)
+
+
+def demo_full_scale(ctx: DemoContext, out: Path) -> dict:
+    """The full-scale preset on the finishing pass: figs 7, 8 and table 1."""
+    from graincart.field.synthetic import default_trajectory
+    from graincart.planners.formation import PlannerConfig
+    from graincart.vehicles import preset
+
+    case = Case(
+        name="full-scale",
+        trajectory=default_trajectory(),
+        vehicles=preset("full-scale"),
+        # One window over the whole pass, as the paper's single polynomial; a0, b0 are free
+        # because the nominal offset collides from the first sample on.
+        config=PlannerConfig(),
+        info={"source": DEFAULT_TRACK, "selection": None, "n_fixes": None},
+    )
+    result = run_case(case, out, quiet=ctx.args.quiet, command=_command_line(ctx.args))
+    ctx.results["full-scale"] = result
+    _report(result.summary, out / "summary.json")
+    return result.summary
+
+
+def scaled_trajectory(traj, scale: float, heading: float, start=(0.0, 0.0), name: str = ""):
+    """``traj`` scaled by ``scale`` in space and ``sqrt(scale)`` in time (Froude, as the lab
+    preset's speeds), rotated and moved to start at ``start`` [m] heading ``heading`` [rad],
+    its time starting at 0 s. Exact: the B-spline knots and coefficients are transformed."""
+    import numpy as np
+    from scipy.interpolate import BSpline
+
+    from graincart.field.trajectory import Trajectory
+
+    time_scale = math.sqrt(scale)
+    t0 = traj.t_start
+    s0 = float(traj.sigma(t0)[0])
+    p0 = traj.path(s0)
+    rot = heading - float(traj.heading(t0)[0])
+    c, s = math.cos(rot), math.sin(rot)
+    rotation = np.array([[c, -s], [s, c]])
+    path = BSpline(
+        (traj.path.t - s0) * scale,
+        (traj.path.c - p0) @ rotation.T * scale + np.asarray(start, dtype=float),
+        traj.path.k,
+    )
+    progress = BSpline(
+        (traj.progress.t - t0) * time_scale, (traj.progress.c - s0) * scale, traj.progress.k
+    )
+    return Trajectory(
+        path, progress, name=name or traj.name, t_bounds=(0.0, traj.duration * time_scale)
+    )
+
+
+LAB_CHANGES_WHY = (
+    "The 10 % lab preset cannot start from the paper's formation: its cart at the paper's "
+    "trailer offset (-0.50, 0.50) m in the combine frame overlaps the combine body (bin 0.5 m "
+    "wide), its spout (-0.15, 0.66) m is 0.34 m from that bin centre (limit 0.25 m), and its "
+    "tractor beside the 0.914 m header collides with it for any deviation within R = 0.2 m "
+    "(the planner then fails). The paper's robots were not the scaled machines (Magellan Pro "
+    "robots with a scratch-built trailer, 'approximately 10 %'); the changes are the fewest "
+    "found that fit its formation: hitch length from the initial positions, a 0.4 m bin "
+    "(spout radius 0.2 m, the paper's ratio), the spout over the bin at the initial offset, "
+    "a 0.6 m header (the paper's initial tractor then clears it by 3 cm)."
+)
+
+
+def paper_lab_vehicles():
+    """The lab preset adapted to the paper's initial conditions, and the changes made
+    (see :data:`LAB_CHANGES_WHY`)."""
+    from graincart.vehicles import lab
+
+    cart = PAPER_LAB_INITIAL["cart"]
+    tractor = PAPER_LAB_INITIAL["tractor"]
+    dx, dy = lab_offset()
+    base = lab()
+    changes = {
+        "cart": {
+            # Hitch length from the paper's initial trailer and tractor positions.
+            "hitch_length": math.hypot(tractor[0] - cart[0], tractor[1] - cart[1]),
+            "bin_length": 0.4,
+            "bin_width": 0.4,
+            "body_width": 0.4,
+            "spout_radius": 0.2,  # the paper's ratio, 2.5 m for a 5 m bin
+        },
+        "combine": {
+            # The spout over the bin centre at the paper's initial offset.
+            "spout_x": dx + base.cart.bin_center_x,
+            "spout_y": dy,
+            # Narrower than the scaled 0.914 m so that the paper's initial tractor clears it.
+            "header_width": 0.6,
+        },
+    }
+    vehicles = base.with_(**{k: dict(v) for k, v in changes.items()})
+    return vehicles, changes
+
+
+def lab_offset() -> tuple[float, float]:
+    """The paper's initial trailer position in the combine frame: (dx, dy) [m]."""
+    xc, yc, hc = PAPER_LAB_INITIAL["combine"]
+    xt, yt, _ = PAPER_LAB_INITIAL["cart"]
+    c, s = math.cos(hc), math.sin(hc)
+    return (c * (xt - xc) + s * (yt - yc), -s * (xt - xc) + c * (yt - yc))
+
+
+def demo_lab(ctx: DemoContext, out: Path) -> dict:
+    """The lab robots from the paper's initial conditions on the finishing pass scaled to
+    10 % (the paper's lab path was "arbitrary and sized to fit the lab"); table 1."""
+    from graincart.field.synthetic import default_trajectory
+    from graincart.planners.formation import PlannerConfig
+
+    vehicles, changes = paper_lab_vehicles()
+    xc, yc, hc = PAPER_LAB_INITIAL["combine"]
+    traj = scaled_trajectory(
+        default_trajectory(), LAB_SCALE, hc, (xc, yc), name="finishing pass at 10 % (lab)"
+    )
+    cart, tractor = PAPER_LAB_INITIAL["cart"], PAPER_LAB_INITIAL["tractor"]
+    case = Case(
+        name="lab",
+        trajectory=traj,
+        vehicles=vehicles,
+        config=PlannerConfig(),
+        offset=lab_offset(),
+        initial={
+            "combine": PAPER_LAB_INITIAL["combine"],
+            "tractor": (tractor[0], tractor[1], tractor[2], cart[2]),
+        },
+        info={
+            "source": DEFAULT_TRACK + f" scaled by {LAB_SCALE:g} in space, "
+            f"{math.sqrt(LAB_SCALE):.4f} in time, started at ({xc:g}, {yc:g}) heading {hc:g} rad",
+            "selection": None,
+            "n_fixes": None,
+            "vehicle_changes": changes,
+            "vehicle_changes_why": LAB_CHANGES_WHY,
+            "paper_initial_conditions": {k: list(v) for k, v in PAPER_LAB_INITIAL.items()},
+            "paper_table1_pct": PAPER_TABLE1,
+        },
+    )
+    result = run_case(case, out, quiet=ctx.args.quiet, command=_command_line(ctx.args))
+    ctx.results["lab"] = result
+    _report(result.summary, out / "summary.json")
+    return result.summary
+
+
+DemoStep = Callable[[DemoContext, Path], dict]
+
+DEMO_STEPS: list[tuple[str, DemoStep]] = [
+    ("full-scale", demo_full_scale),
+    ("lab", demo_lab),
+    # A further step, e.g. ("video", demo_video) writing OUT/video/episode.gif from an env
+    # episode, is one entry here: it gets the context (ctx.results["full-scale"].plan, ...)
+    # and its folder, and returns its part of OUT/summary.json.
+]
+
+
+def cmd_demo(args) -> int:
+    """``graincart demo``: every step of :data:`DEMO_STEPS`; exit 2 if any is infeasible."""
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = DemoContext(args=args, out=out)
+    combined = {"command": _command_line(args), "steps": [name for name, _ in DEMO_STEPS]}
+    for name, step in DEMO_STEPS:
+        combined[name] = step(ctx, out / name)
+    write_json(out / "summary.json", combined)
+    feasible = all(
+        part.get("feasible", True) for part in combined.values() if isinstance(part, dict)
+    )
+    print(f"demo summary -> {out / 'summary.json'}")
+    return 0 if feasible else 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
