@@ -829,14 +829,41 @@ def demo_lab(ctx: DemoContext, out: Path) -> dict:
     return result.summary
 
 
+def demo_video(ctx: DemoContext, out: Path, frame_every: int = 20) -> dict:
+    """The planner policy in the pymunk world on the default field: OUT/video/episode.gif."""
+    import gymnasium as gym
+    import imageio.v2 as imageio
+
+    import graincart  # noqa: F401  (registers GrainCart-v0)
+    from graincart.agents.planner_policy import FlatnessPlannerPolicy
+
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make("GrainCart-v0", render_mode="rgb_array")
+    obs, info = env.reset(seed=0)
+    policy = FlatnessPlannerPolicy(env)
+    frames, step, done = [env.render()], 0, False
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        step += 1
+        done = terminated or truncated
+        if step % frame_every == 0 or done:
+            frames.append(env.render())
+    env.close()
+    gif = out / "episode.gif"
+    imageio.mimsave(gif, frames, duration=0.1, loop=0)
+    metrics = {k: v for k, v in info["episode_metrics"].items() if not isinstance(v, dict)}
+    summary = {"gif": str(gif), "frames": len(frames), "steps": step, "episode_metrics": metrics}
+    write_json(out / "summary.json", summary)
+    return summary
+
+
 DemoStep = Callable[[DemoContext, Path], dict]
 
 DEMO_STEPS: list[tuple[str, DemoStep]] = [
     ("full-scale", demo_full_scale),
     ("lab", demo_lab),
-    # A further step, e.g. ("video", demo_video) writing OUT/video/episode.gif from an env
-    # episode, is one entry here: it gets the context (ctx.results["full-scale"].plan, ...)
-    # and its folder, and returns its part of OUT/summary.json.
+    ("video", demo_video),
 ]
 
 

@@ -115,7 +115,7 @@ def test_demo_shows_progress_on_stderr_and_keeps_stdout_clean(demo):
 
 def test_demo_summary_combines_both_cases(demo):
     combined = json.loads((demo["out"] / "summary.json").read_text())
-    assert combined["steps"] == ["full-scale", "lab"]
+    assert combined["steps"] == ["full-scale", "lab", "video"]
     assert combined["command"].startswith("graincart demo")
     for case in ("full-scale", "lab"):
         check_summary(combined[case])
@@ -308,3 +308,11 @@ def test_plan_on_the_whole_montana_track_asks_for_a_selection(tmp_path):
     code, _, stderr = run(["plan", "--track", SHARED_TRACK, "--out", tmp_path, "--quiet"])
     assert code == 1
     assert "parts" in stderr and "--pass" in stderr and len(stderr.strip().splitlines()) == 1
+
+
+def test_demo_writes_a_gif_of_the_planner_policy_in_the_world(demo):
+    video = json.loads((Path(demo["out"]) / "video" / "summary.json").read_text())
+    assert Path(video["gif"]).stat().st_size > 10_000
+    assert video["frames"] > 10
+    assert video["episode_metrics"]["collisions"] == 0
+    assert video["episode_metrics"]["spilled_kg"] == 0.0

@@ -318,10 +318,11 @@ def _split(x_free, fixed, n_coeffs):
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Silence C-level stdout (qpOASES prints a licence banner on first use)."""
+    """Silence stdout, C level and Python level (qpOASES prints a licence banner on first
+    use, which CasADi's bindings route through ``sys.stdout``)."""
     sys.stdout.flush()
     saved = os.dup(1)
-    with open(os.devnull, "w") as null:
+    with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
         os.dup2(null.fileno(), 1)
         try:
             yield
