@@ -11,22 +11,24 @@ formation collides with the header, so the optimiser has work to do) for
 each with one solver per (problem, solver kind) built once and reused. A timed solve is one
 call of the planner's window solve (``formation._solve_window``: slot selection, the NLP,
 the full-constraint check, extra rounds when a circle pair was missed), from the same zero
-start every time; the first CasADi call per window is a warm-up and the first of all also
-builds the NLP, so ``build_s`` = that first call minus the steady median on the same window.
-Medians pool every timed solve over windows and repeats. ``objective_gap`` is the largest
-over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max deviation^2.
+start every time, windows taken in turn (repeat-major). The first CasADi call (first window)
+builds the NLP and is not timed: ``build_s`` = that call minus the steady median on the same
+window. Medians pool every timed solve over windows and repeats. ``objective_gap`` is the
+largest over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max dev^2.
 
 Targets: the CasADi median <= 10 ms at 100 points, and >= 50x faster than SLSQP at an equal
 optimum (the paper: 0.9 s with CFSQP for 8 parameters and 100 points). The human-readable
-mode also breaks the CasADi time at 100 points down by ``solver.stats()`` (t_wall_*/t_proc_*
-per solve: nlp_fg, nlp_jac_fg, nlp_hess_l, QP, linesearch, ...), plus the Python wrapper and
-the window-level work around the NLP. Wall times on a loaded machine are noisy: the CPU-time
-columns are the steadier figure.
+mode also breaks the CasADi time down by ``solver.stats()`` (t_wall_*/t_proc_* per window
+solve: nlp_hess_l, QP, nlp_jac_fg, nlp_fg, linesearch, ...), plus the rest of the NLP call and
+the window-level work around it. Wall times on a loaded machine are noisy (CasADi's CPU time,
+``casadi_cpu_median_s``, is steadier); SLSQP's numpy/LAPACK may run several BLAS threads
+(its CPU time then exceeds its wall time): for a one-thread comparison run with
+``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1``.
 
 Usage::
 
-    .venv/bin/python benchmarks/planner_speed.py                 # ~2-3 min on 2 cores
-    .venv/bin/python benchmarks/planner_speed.py --quick         # 1000 points on 1 window
+    .venv/bin/python benchmarks/planner_speed.py          # ~1.7 min on 2 idle cores (~1 min builds)
+    .venv/bin/python benchmarks/planner_speed.py --quick  # ~50 s: 1000 points on 1 window, 1 solve
     .venv/bin/python benchmarks/planner_speed.py --repeats 10 --slsqp-repeats 2 --json
     .venv/bin/python benchmarks/planner_speed.py --points 100 --params 8
 """
@@ -36,6 +38,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import statistics
 import sys
@@ -72,6 +75,7 @@ TARGET_RATIO = 50.0
 QUICK_POINTS = 1000  # --quick trims problems with at least this many points
 GAP_TOL = 1e-4  # objective_gap below which both solvers reached the same optimum
 PAPER_CFSQP_S = 0.9  # 8 parameters, 100 points (Hao et al. 2004, section 4)
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass
@@ -152,7 +156,7 @@ def make_windows(traj, vehicles, offset, starts, length_m: float, n_points: int)
     for start in starts:
         a, b = s0 + start, s0 + start + length_m
         if b > s_end + 1e-9:
-            raise SystemExit(
+            raise ValueError(
                 f"window at +{start:g} m (+{length_m:g} m) ends past the path ({s_end - s0:.1f} m)"
             )
         samples = FM.WindowSamples.from_trajectory(traj, a, b, n_points)
@@ -287,11 +291,6 @@ def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
     row["casadi_median_s"] = c_med
     row["slsqp_median_s"] = s_med
     row["ratio"] = s_med / c_med if casadi_run and slsqp_run else float("nan")
-    row["ratio_cpu"] = (
-        slsqp_run.median("cpu", common) / casadi_run.median("cpu", common)
-        if casadi_run and slsqp_run
-        else float("nan")
-    )
     row["objective_gap"] = (
         objective_gap(casadi_run, slsqp_run, common) if casadi_run and slsqp_run else float("nan")
     )
@@ -312,6 +311,17 @@ def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
     if casadi_run:
         row["casadi_profile"] = profile(casadi_run)
     return row
+
+
+def _json_safe(value):
+    """``value`` with NaN/inf floats as None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _fmt_s(x: float) -> str:
@@ -348,6 +358,9 @@ def print_targets(rows: list[dict]) -> None:
     print("\nTargets (CasADi median = the whole window solve, wall clock):")
     for r in rows:
         tag = f"  {r['n_params']:>2} params, {r['n_points']:>4} points:"
+        if not np.isfinite(r["casadi_median_s"]):
+            print(f"{tag} no CasADi timing")
+            continue
         if r["n_points"] == 100:
             ok = r["casadi_median_s"] <= TARGET_CASADI_S
             print(
@@ -394,7 +407,7 @@ def print_profile(rows: list[dict]) -> None:
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--repeats", type=int, default=5, help="timed CasADi solves per window (default 5)"
+        "--repeats", type=int, default=3, help="timed CasADi solves per window (default 3)"
     )
     parser.add_argument(
         "--slsqp-repeats", type=int, default=1, help="timed SLSQP solves per window (default 1)"
@@ -440,7 +453,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         reps = {"casadi": args.repeats, "slsqp": args.slsqp_repeats}
         if quick:
             reps = dict.fromkeys(reps, 1)
-        windows = make_windows(traj, vehicles, offset, starts, args.window_m, n_points)
+        try:
+            windows = make_windows(traj, vehicles, offset, starts, args.window_m, n_points)
+        except ValueError as err:
+            parser.error(str(err))
         for w in windows:
             if w.nominal_gap_m >= 0:
                 print(
@@ -461,7 +477,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     if args.json:
         for row in rows:
-            print(json.dumps(row))
+            print(json.dumps(_json_safe(row)))
     else:
         print(
             f"Formation planner, eq. 13, order {ORDER}, {args.window_m:g} m windows of the "
@@ -473,6 +489,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 else ""
             )
         )
+        threads = {k: os.environ[k] for k in _THREAD_VARS if k in os.environ}
+        print(f"{os.cpu_count()} CPUs; BLAS thread settings: {threads or 'defaults'}")
         print_table(rows)
         print_targets(rows)
         print_profile(rows)
