@@ -50,7 +50,6 @@ from graincart.planners import jets as J
 from graincart.vehicles import VehicleSet, check_offset
 
 SolverName = Literal["casadi", "slsqp"]
-CONSTRAINTS = ("deviation", "steer", "hitch", "collision", "spout", "progress")
 
 
 class PlannerError(ValueError):
@@ -167,10 +166,7 @@ def formation_terms(
     curv_term = vehicles.tractor.wheelbase * cross / (speed_sq * J.sqrt(speed_sq))
     cos_hitch = e_p[0][0] * e_t[0][0] + e_p[1][0] * e_t[1][0]
     ex, ey = e_c[0][0], e_c[1][0]
-    spx = c[0][0] + vehicles.combine.spout_x * ex - vehicles.combine.spout_y * ey
-    spy = c[1][0] + vehicles.combine.spout_x * ey + vehicles.combine.spout_y * ex
-    bcx = cart[0][0] + vehicles.cart.bin_center_x * e_t[0][0]
-    bcy = cart[1][0] + vehicles.cart.bin_center_x * e_t[1][0]
+    (spx, spy), (bcx, bcy) = spout_and_bin(vehicles, c, e_c, cart, e_t)
     terms = {
         "dev_sq": dev_sq,
         "deviation": dev_sq - vehicles.deviation_radius**2,
@@ -183,6 +179,15 @@ def formation_terms(
     if slots is not None:
         terms["collision"] = _slot_terms(slots, tractor, e_p, cart, e_t, c, e_c)
     return terms
+
+
+def spout_and_bin(vehicles: VehicleSet, combine, e_c, cart, e_t):
+    """World (x, y) of the combine's spout and of the cart's bin centre (values only)."""
+    ex, ey = e_c[0][0], e_c[1][0]
+    sx, sy = vehicles.combine.spout_x, vehicles.combine.spout_y
+    spout = (combine[0][0] + sx * ex - sy * ey, combine[1][0] + sx * ey + sy * ex)
+    b = vehicles.cart.bin_center_x
+    return spout, (cart[0][0] + b * e_t[0][0], cart[1][0] + b * e_t[1][0])
 
 
 def _slot_terms(slots, tractor, e_p, cart, e_t, c, e_c):
@@ -530,15 +535,10 @@ class FormationPlan:
         """Free parameters of the first window."""
         return 2 * (self.config.n_coeffs - self.config.fixed_start)
 
-    def _coeffs_at(self, sigma: np.ndarray):
-        edges = np.array([w.sigma0 for w in self.windows[1:]])
-        idx = np.searchsorted(edges, sigma, side="right")
-        return idx
-
     def deviation_jets(self, sigma, order: int = 4):
         """Jets in sigma of (Delta_x, Delta_y), piecewise over windows."""
         sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
-        idx = self._coeffs_at(sigma)
+        idx = np.searchsorted([w.sigma0 for w in self.windows[1:]], sigma, side="right")
         qx = [np.zeros_like(sigma) for _ in range(order + 1)]
         qy = [np.zeros_like(sigma) for _ in range(order + 1)]
         n1 = self.config.n_coeffs
@@ -575,29 +575,15 @@ class FormationPlan:
         cart, e_c = F.cart_from_leader(c, qx, qy)
         tractor, e_t = F.kingpin_tractor(cart, self.vehicles.cart.hitch_length)
         v = self.vehicles
-        ex, ey = e_c[0][0], e_c[1][0]
-        spout = np.stack(
-            [
-                c[0][0] + v.combine.spout_x * ex - v.combine.spout_y * ey,
-                c[1][0] + v.combine.spout_x * ey + v.combine.spout_y * ex,
-            ],
-            axis=1,
-        )
-        bin_center = np.stack(
-            [
-                cart[0][0] + v.cart.bin_center_x * e_t[0][0],
-                cart[1][0] + v.cart.bin_center_x * e_t[1][0],
-            ],
-            axis=1,
-        )
+        spout, bin_center = spout_and_bin(v, c, e_c, cart, e_t)
         e_p = J.unit_tangent(tractor)
         return F.FormationStates(
             combine=F.vehicle_states(c, v.combine.wheelbase, rate),
             cart=F.vehicle_states(cart, v.cart.hitch_length, rate),
             tractor=F.vehicle_states(tractor, v.tractor.wheelbase, rate),
             hitch=np.asarray(F.hitch_angle(e_p, e_t)),
-            spout=spout,
-            bin_center=bin_center,
+            spout=np.stack(spout, axis=1),
+            bin_center=np.stack(bin_center, axis=1),
         )
 
     def poses(self, t, *, nominal: bool = False) -> Poses:
