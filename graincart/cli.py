@@ -208,7 +208,100 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=cmd_demo)
+    _add_train_parser(sub, formatter)
+    _add_bench_parser(sub, formatter)
+    _add_leaderboard_parser(sub, formatter)
     return parser
+
+
+def _add_train_parser(sub, formatter) -> None:
+    train = sub.add_parser(
+        "train",
+        formatter_class=formatter,
+        help="train PPO, SAC or the residual agent (stable-baselines3)",
+        description=_wrap(
+            "Train an agent on GrainCart-v0 with the hyperparameters of the config's "
+            "'GrainCart-v0' block (configs/<algo>.yaml). Writes the run directory OUT: "
+            "config.yaml, model.zip + vecnormalize.pkl (final), checkpoints/<steps>/, best/, "
+            "eval/evaluations.npz and TensorBoard logs in tb/ (tensorboard --logdir OUT/tb). "
+            "'residual' trains PPO on a bounded correction to the planner's action. Ctrl-C "
+            "saves a checkpoint; --resume OUT continues it."
+        ),
+        epilog=(
+            "examples:\n"
+            "  graincart train --algo ppo --config configs/ppo.yaml --seed 0 --out runs/ppo\n"
+            "  graincart train --resume runs/ppo\n"
+        ),
+    )
+    train.add_argument("--algo", choices=["ppo", "sac", "residual"], help="algorithm")
+    train.add_argument("--config", metavar="YAML", help="config file (default configs/<algo>.yaml)")
+    train.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
+    train.add_argument(
+        "--timesteps", type=int, metavar="N", help="total env steps (default: the config's)"
+    )
+    out = train.add_mutually_exclusive_group(required=True)
+    out.add_argument("--out", metavar="DIR", help="new run directory")
+    out.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.set_defaults(func=cmd_train)
+
+
+def _add_bench_parser(sub, formatter) -> None:
+    bench = sub.add_parser(
+        "bench",
+        formatter_class=formatter,
+        help="evaluate policies on the benchmark scenarios, one results file per episode",
+        description=_wrap(
+            "Run every --policy on every scenario with the same evaluation seeds and write "
+            "OUT/<name>__<scenario>__seed<k>__ep<j>.json (schema: graincart.bench.results). "
+            "A policy is 'planner' (the flatness + CasADi baseline) or KIND:DIR for a trained "
+            "run directory (ppo, sac, residual); NAME=KIND:DIR names its entry."
+        ),
+        epilog=(
+            "example:\n"
+            "  graincart bench --policy planner --policy ppo:runs/ppo --policy residual:runs/res "
+            "\\\n      --scenarios all --seeds 1000-1004 --out results\n"
+        ),
+    )
+    bench.add_argument(
+        "--policy",
+        action="append",
+        required=True,
+        metavar="[NAME=]KIND[:DIR]",
+        help="a policy to evaluate (repeat for several)",
+    )
+    bench.add_argument(
+        "--scenarios", default="all", help="comma-separated scenario names or 'all' (default)"
+    )
+    bench.add_argument(
+        "--seeds",
+        default="1000-1004",
+        help="evaluation seeds: 'A-B' (inclusive) or 'A,B,C' (default: %(default)s)",
+    )
+    bench.add_argument("--episodes", type=int, default=1, help="episodes per seed (default: 1)")
+    bench.add_argument("--workers", type=int, default=2, help="processes (default: 2; 0: inline)")
+    bench.add_argument("--out", default="results", metavar="DIR", help="results folder")
+    bench.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    bench.add_argument("--quiet", action="store_true", help="no progress bar")
+    bench.set_defaults(func=cmd_bench)
+
+
+def _add_leaderboard_parser(sub, formatter) -> None:
+    board = sub.add_parser(
+        "leaderboard",
+        formatter_class=formatter,
+        help="render LEADERBOARD.md and charts from results files",
+        description=_wrap(
+            "Read every results file under RESULTS and write OUT/LEADERBOARD.md with PNG charts "
+            "in OUT/charts/: per scenario the mean of each metric with a 95 % bootstrap CI over "
+            "seeds, and the IQM of the score normalised to the baseline with stratified "
+            "bootstrap CIs (rliable)."
+        ),
+    )
+    board.add_argument("results", nargs="+", metavar="RESULTS", help="results folder(s) or files")
+    board.add_argument("--out", default=".", metavar="DIR", help="output folder (default: .)")
+    board.add_argument("--baseline", default="planner", help="baseline policy name")
+    board.set_defaults(func=cmd_leaderboard)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -856,6 +949,93 @@ def demo_video(ctx: DemoContext, out: Path, frame_every: int = 20) -> dict:
     summary = {"gif": str(gif), "frames": len(frames), "steps": step, "episode_metrics": metrics}
     write_json(out / "summary.json", summary)
     return summary
+
+
+def cmd_train(args) -> int:
+    """``graincart train``: a new run (--algo, --config, --out) or --resume DIR."""
+    from graincart.agents.config import load_config
+    from graincart.agents.train import train
+
+    if args.resume:
+        run_dir = args.resume
+        algo, config = args.algo, None
+    else:
+        if args.algo is None:
+            return _fail("train: --algo is required for a new run (or give --resume DIR)")
+        run_dir, algo = args.out, args.algo
+        config = load_config(args.config or f"configs/{algo}.yaml", algo)
+    try:
+        out = train(
+            algo,
+            config,
+            run_dir,
+            seed=args.seed,
+            timesteps=args.timesteps,
+            resume=bool(args.resume),
+            progress=not args.quiet,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"interrupted: checkpoint saved; continue with: {PROG} train --resume {run_dir}",
+            file=sys.stderr,
+        )
+        return 130
+    print(f"trained -> {out}")
+    return 0
+
+
+def _parse_seeds(text: str) -> list[int]:
+    try:
+        if "-" in text:
+            first, last = (int(part) for part in text.split("-", 1))
+            return list(range(first, last + 1))
+        return [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: expected 'A-B' or 'A,B,C' (integers)") from None
+
+
+def _parse_policies(values: list[str]) -> dict[str, str]:
+    policies = {}
+    for value in values:
+        name, sep, spec = value.partition("=")
+        if not sep:
+            name, spec = value.partition(":")[0], value
+        if name in policies:
+            raise ValueError(f"--policy {value!r}: the name {name!r} is given twice")
+        policies[name] = spec
+    return policies
+
+
+def cmd_bench(args) -> int:
+    """``graincart bench``: evaluate the policies and write the results files."""
+    from graincart.bench.evaluate import evaluate
+    from graincart.bench.scenarios import SCENARIOS
+
+    if args.list:
+        for scenario in SCENARIOS.values():
+            print(f"{scenario.name} (v{scenario.version}): {scenario.description}")
+        return 0
+    paths = evaluate(
+        _parse_policies(args.policy),
+        args.scenarios,
+        _parse_seeds(args.seeds),
+        args.episodes,
+        args.out,
+        workers=args.workers,
+        progress=not args.quiet,
+        command=[PROG, *args.argv],
+    )
+    print(f"{len(paths)} results -> {args.out}")
+    return 0
+
+
+def cmd_leaderboard(args) -> int:
+    """``graincart leaderboard``: LEADERBOARD.md and charts from results files."""
+    from graincart.bench import read_results, render_leaderboard
+
+    path = render_leaderboard(read_results(args.results), args.out, baseline_policy=args.baseline)
+    print(f"leaderboard -> {path}")
+    return 0
 
 
 DemoStep = Callable[[DemoContext, Path], dict]

@@ -203,7 +203,7 @@ def _result(seed=0, *, policy="planner", scenario="straight", metrics=None):
         seed=seed,
         episode=0,
         metrics=_hand_episode() if metrics is None else metrics,
-        compute={"planner_ms_per_step": 1.5, "policy_ms_per_step": None},
+        compute={"planner_ms_per_step": 1.5, "policy_ms_per_step": None, "plan_s": 2.0},
         command=["graincart", "bench", "--seed", str(seed)],
     )
 
@@ -279,7 +279,7 @@ def _broken(mutate):
         (lambda r: r.update(extra=1), r"unknown field\(s\) \['extra'\]"),
         (lambda r: r.update(seed="0"), r"field 'seed' must be an int >= 0, got '0' \(str\)"),
         (lambda r: r.update(episode=True), r"field 'episode' must be an int >= 0"),
-        (lambda r: r.update(schema_version=2), r"'schema_version' must be 1"),
+        (lambda r: r.update(schema_version=1), r"'schema_version' must be 2"),
         (lambda r: r["metrics"].update(collisions="1"), r"'metrics.collisions' must be a number"),
         (lambda r: r.update(command="graincart bench"), r"'command' must be a non-empty list"),
         (lambda r: r.update(created="2024-05-01T12:00:00"), r"'created' must be an ISO 8601"),

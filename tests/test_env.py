@@ -179,10 +179,10 @@ def test_info_has_the_same_keys_every_step_and_the_reward_is_the_weighted_sum():
 
 
 def test_reward_weights_replace_defaults():
-    env = GrainCartEnv(reward_weights={"inside": 0.0, "spout_distance": 0.0})
+    env = GrainCartEnv(reward_weights={"inside": 0.0, "formation": 0.0})
     env.reset(seed=0)
     _, reward, *_, info = env.step(hold(env, 2.0))
-    expected = {**TRACTOR_REWARD_WEIGHTS, "inside": 0.0, "spout_distance": 0.0}
+    expected = {**TRACTOR_REWARD_WEIGHTS, "inside": 0.0, "formation": 0.0}
     assert reward == pytest.approx(sum(expected[k] * v for k, v in info["reward_terms"].items()))
 
 

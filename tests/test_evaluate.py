@@ -12,7 +12,6 @@ from graincart.bench.evaluate import (
     EvaluationError,
     PolicySpec,
     evaluate,
-    load_policy,
     make_policy,
     policy_spec,
     reset_seed,
@@ -61,6 +60,7 @@ def test_pool_writes_one_valid_file_per_run(pool_results):
         assert m["unloaded_kg"] > 1000.0
         assert result["compute"]["planner_ms_per_step"] > 0
         assert result["compute"]["policy_ms_per_step"] is None
+        assert result["compute"]["plan_s"] > 0
 
 
 def test_an_entry_is_reproducible(pool_results):
@@ -97,21 +97,6 @@ def test_policy_specs():
         policy_spec(("planner", "model.zip"))
     with pytest.raises(EvaluationError, match="not found"):
         policy_spec("ppo:/nonexistent/model.zip")
-
-
-def test_learned_policies_need_the_loading_module(tmp_path):
-    try:
-        import graincart.agents.loading  # noqa: F401
-    except ModuleNotFoundError:
-        pass
-    else:
-        pytest.skip("graincart.agents.loading exists now")
-    model = tmp_path / "model.zip"
-    model.write_bytes(b"")
-    with pytest.raises(NotImplementedError, match="graincart.agents.loading not available"):
-        policy_spec(("ppo", str(model)))
-    with pytest.raises(NotImplementedError, match="not available"):
-        load_policy("ppo", str(model), env=None)
 
 
 @pytest.mark.parametrize(

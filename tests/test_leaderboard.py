@@ -28,6 +28,7 @@ def _metrics(rng, policy, unloaded=True):
     metrics.update(
         transferred_pct=transferred_pct if unloaded else None,
         spilled_pct=100.0 - transferred_pct if unloaded else None,
+        transferred_kg=70.0 * transferred_pct if unloaded else 0.0,
         collisions=int(rng.integers(0, 3)),
     )
     return metrics
@@ -40,7 +41,7 @@ def _run(policy, scenario, seed, episode, metrics, env_kwargs=None):
         seed=seed,
         episode=episode,
         metrics=metrics,
-        compute={"planner_ms_per_step": 1.0, "policy_ms_per_step": None},
+        compute={"planner_ms_per_step": 1.0, "policy_ms_per_step": None, "plan_s": 2.0},
         command=["graincart", "bench", "--policy", policy, "--scenario", scenario],
     )
 
@@ -156,7 +157,7 @@ def test_aggregate_equals_stratified_iqm_of_normalised_scores(results, leaderboa
             ]
         expected = stratified_bootstrap_iqm(scores, n_boot=N_BOOT)
         assert rows[f"`{policy}`"]["IQM [95% CI]"] == _interval(expected, 3)
-    assert rows["`residual`"]["Seeds"] == "14"
+    assert rows["`residual`"]["Seeds"] == "15"
 
 
 def test_ppo_ranks_below_the_planner_as_generated(leaderboard):
@@ -202,7 +203,7 @@ def test_missing_baseline_policy_is_an_error(results, tmp_path):
 
 
 def test_zero_baseline_score_is_an_error(tmp_path):
-    metrics = dict(_metrics(np.random.default_rng(0), "planner"), transferred_pct=0.0)
+    metrics = dict(_metrics(np.random.default_rng(0), "planner"), transferred_kg=0.0)
     with pytest.raises(LeaderboardError, match="'straight'.*baseline of 0"):
         render_leaderboard([_run("planner", "straight", 0, 0, metrics)], tmp_path)
 
@@ -229,8 +230,13 @@ def test_duplicate_runs_are_an_error(results, tmp_path):
 
 def test_policy_without_any_score_is_listed_as_not_available(tmp_path):
     rng = np.random.default_rng(3)
+
+    def metrics(policy):
+        values = _metrics(rng, policy, unloaded=policy == "planner")
+        return values if policy == "planner" else {**values, "transferred_kg": None}
+
     results = [
-        _run(policy, "straight", seed, 0, _metrics(rng, policy, unloaded=policy == "planner"))
+        _run(policy, "straight", seed, 0, metrics(policy))
         for policy in ("planner", "ppo")
         for seed in SEEDS
     ]

@@ -5,9 +5,9 @@
 writes ``<policy>__<scenario>__seed<k>__ep<j>.json`` atomically under ``out_dir``.
 
 Policies are given as picklable specs ``(kind, path)``: ``("planner", None)`` is
-:class:`~graincart.agents.planner_policy.FlatnessPlannerPolicy`; any other kind (``"ppo"``,
-``"residual"``, ...) is loaded from ``path`` by ``graincart.agents.loading.load_policy(kind,
-path, env)`` (see :func:`load_policy`). Policies are built in the worker, never pickled.
+:class:`~graincart.agents.planner_policy.FlatnessPlannerPolicy`; the trained kinds (``"ppo"``,
+``"sac"``, ``"residual"``) are loaded from the model directory ``path`` by
+:func:`graincart.agents.loading.load_policy`. Policies are built in the worker, never pickled.
 
 Seeds: episode 0 of seed ``k`` resets the env with ``seed=k``; episode ``j > 0`` with a seed
 derived from ``(k, j)`` by :func:`reset_seed`, so every entry is reproducible on its own.
@@ -16,7 +16,6 @@ derived from ``(k, j)`` by :func:`reset_seed`, so every entry is reproducible on
 from __future__ import annotations
 
 import functools
-import importlib
 import multiprocessing
 import os
 import re
@@ -29,15 +28,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from graincart.agents.loading import KINDS, PolicyLoadError, load_policy, model_directory
 from graincart.bench.metrics import EpisodeAccumulator
 from graincart.bench.results import build_result, write_result
 from graincart.bench.scenarios import Scenario, check_eval_seeds, resolve
 
 PLANNER = "planner"
-LEARNED_KINDS = ("ppo", "residual")
-"""Policy kinds loaded from a model file through ``graincart.agents.loading``."""
-POLICY_KINDS = (PLANNER, *LEARNED_KINDS)
-LOADING_MODULE = "graincart.agents.loading"
+POLICY_KINDS = (PLANNER, *KINDS)
+"""The planner, and the trained kinds loaded by :func:`graincart.agents.loading.load_policy`."""
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -55,9 +53,8 @@ class PolicySpec(NamedTuple):
 def policy_spec(spec: PolicySpec | tuple | str) -> PolicySpec:
     """Check ``spec`` (``(kind, path)``, ``"planner"`` or ``"kind:path"``) before running.
 
-    Raises :class:`EvaluationError` for an unknown kind, a planner with a path, a learned
-    policy without an existing model file; ``NotImplementedError`` if learned policies
-    cannot be loaded yet.
+    Raises :class:`EvaluationError` for an unknown kind, a planner with a path, or a learned
+    policy whose path is not a model directory (or its ``model.zip``).
     """
     if isinstance(spec, str):
         kind, _, path = spec.partition(":")
@@ -74,28 +71,13 @@ def policy_spec(spec: PolicySpec | tuple | str) -> PolicySpec:
         if path is not None:
             raise EvaluationError(f"the planner policy takes no model path, got {path!r}")
         return PolicySpec(kind, None)
-    if path is None or not Path(path).is_file():
-        raise EvaluationError(f"{kind} policy: model file {path!r} not found")
-    _loading_module()
-    return PolicySpec(kind, str(Path(path).resolve()))
-
-
-def _loading_module():
+    if path is None:
+        raise EvaluationError(f"{kind} policy needs a model path: '{kind}:DIR'")
     try:
-        return importlib.import_module(LOADING_MODULE)
-    except ModuleNotFoundError as error:
-        if error.name != LOADING_MODULE:
-            raise
-        raise NotImplementedError(f"RL policies: {LOADING_MODULE} not available yet") from None
-
-
-def load_policy(kind: str, path: str, env):
-    """A learned policy for ``env``, via ``graincart.agents.loading.load_policy(kind, path, env)``.
-
-    The returned object needs an SB3-style ``predict(obs, deterministic=True) -> (action,
-    state)``. Raises ``NotImplementedError`` while that module does not exist.
-    """
-    return _loading_module().load_policy(kind, path, env)
+        directory = model_directory(path)
+    except PolicyLoadError as error:
+        raise EvaluationError(f"{kind} policy: {error}") from None
+    return PolicySpec(kind, str(directory.resolve()))
 
 
 def make_policy(spec: PolicySpec | tuple | str, env):
@@ -134,8 +116,8 @@ def run_episode(
     """Play one episode of ``scenario`` with ``policy_factory(env)``; returns the result dict.
 
     ``policy_info`` is the result's ``policy`` block ({name, kind, path}; default: the
-    factory's name, kind "custom"). The mean ``predict`` wall-clock time per step is
-    recorded as ``planner_ms_per_step`` for kind "planner", else ``policy_ms_per_step``.
+    factory's name, kind "custom"). The mean ``predict`` wall-clock time per step is split
+    by :func:`compute_block`.
     ``command`` defaults to this process's command line.
     """
     (scenario,) = resolve(scenario)
@@ -160,20 +142,38 @@ def run_episode(
     finally:
         env.close()
     metrics = accumulator.episode_metrics()
-    ms = metrics["compute_ms_per_step"]
-    planner = policy_info["kind"] == PLANNER
     return build_result(
         policy=dict(policy_info),
         scenario=scenario.to_result(),
         seed=seed,
         episode=episode,
         metrics=metrics,
-        compute={
-            "planner_ms_per_step": ms if planner else None,
-            "policy_ms_per_step": None if planner else ms,
-        },
+        compute=compute_block(policy, metrics["compute_ms_per_step"], accumulator.n_steps),
         command=command,
     )
+
+
+def compute_block(policy, ms_per_step: float, n_steps: int) -> dict[str, float | None]:
+    """The results' ``compute`` block: the per-step time split into the planner's part (the
+    policy's ``planner_seconds``, cumulative, if it has one; all of it for a policy with a
+    ``plan`` and no such counter) and the learned part, and the plan's solve time."""
+    ms = ms_per_step
+    plan = getattr(policy, "plan", None)
+    plan_s = None if plan is None else float(plan.solve_time_s)
+    planner_s = getattr(policy, "planner_seconds", None)
+    if planner_s is None:
+        planned = plan is not None
+        return {
+            "planner_ms_per_step": ms if planned else None,
+            "policy_ms_per_step": None if planned else ms,
+            "plan_s": plan_s,
+        }
+    planner_ms = 1000.0 * planner_s / max(n_steps, 1)
+    return {
+        "planner_ms_per_step": planner_ms,
+        "policy_ms_per_step": max(ms - planner_ms, 0.0),
+        "plan_s": plan_s,
+    }
 
 
 def result_name(policy: str, scenario: str, seed: int, episode: int) -> str:

@@ -33,10 +33,12 @@ from graincart.bench.stats import (
 )
 
 MAIN_METRICS = (
+    "transferred_kg",
     "transferred_pct",
     "spilled_pct",
     "collisions",
     "spout_inside_frac",
+    "spout_dist_mean_m",
     "spout_dist_p95_m",
     "min_clearance_m",
     "cart_error_y_mean_abs_m",
@@ -47,8 +49,10 @@ MAIN_METRICS = (
 CHART_METRICS = ("transferred_pct", "spilled_pct", "collisions")
 """Metrics charted per scenario (a subset of :data:`MAIN_METRICS`)."""
 
-SCORE_METRIC = "transferred_pct"
-"""Metric normalised to the baseline for the aggregate IQM."""
+SCORE_METRIC = "transferred_kg"
+"""Metric normalised to the baseline for the aggregate IQM: grain delivered into the cart. It
+falls with spills and with episodes cut short by a collision or jackknife (unlike
+``transferred_pct``, which a policy crashing after a clean start still scores 100 on)."""
 
 N_BOOT = 2000
 BOOTSTRAP_SEED = 0

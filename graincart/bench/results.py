@@ -11,8 +11,12 @@ Schema, version :data:`SCHEMA_VERSION` (every field required, no others allowed)
     episode            int >= 0, the episode index under that seed
     metrics            {key: number | null} with exactly the keys of metrics.METRICS
     compute            {planner_ms_per_step: number >= 0 | null,
-                        policy_ms_per_step: number >= 0 | null}; null = no planner / no
-                        learned policy in the loop (a residual policy has both)
+                        policy_ms_per_step: number >= 0 | null,
+                        plan_s: number >= 0 | null}; per step: the planner's tracking
+                        (reference + Samson) and the learned network (with its
+                        normaliser); plan_s: the formation plan's solve time, once per
+                        scenario. null = no planner / no learned policy in the loop (a
+                        residual policy has all three)
     command            [str, ...], the exact command line that produced the run
     created            str, ISO 8601 time with a UTC offset
     host               {python: str, platform: str}
@@ -42,7 +46,7 @@ import numpy as np
 
 from graincart.bench.metrics import METRICS
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 class ResultsError(ValueError):
@@ -124,6 +128,7 @@ SCHEMA: dict[str, Check | dict[str, Check]] = {
     "compute": {
         "planner_ms_per_step": _optional_non_negative_number,
         "policy_ms_per_step": _optional_non_negative_number,
+        "plan_s": _optional_non_negative_number,
     },
     "command": _command,
     "created": _iso_time,

@@ -87,7 +87,7 @@ class GrainCartEnv(gym.Env):
 
     | Term | Meaning | Default weight |
     |------|---------|----------------|
-    | spout_distance | spout-to-bin-centre distance / S, saturated | -1 |
+    | formation | 1 - spout-to-bin-centre distance / S, 0 beyond S | +1 |
     | inside | spout over the bin | +1 |
     | transfer | grain into the cart this step / full auger step | +1 |
     | spill | grain spilled this step / full auger step | -2 |

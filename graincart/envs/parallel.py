@@ -108,7 +108,7 @@ class GrainCartParallelEnv(ParallelEnv):
 
     ## Rewards
 
-    tractor_0: as GrainCart-v0. combine_0: the weighted sum of spout_distance (-1), inside
+    tractor_0: as GrainCart-v0. combine_0: the weighted sum of formation (+1), inside
     (+1), transfer (+1), spill (-2), collision (-100) (shared with the tractor) and
     slowdown (-1): ``max(0, 1 - speed scale) / (1 - combine_speed_range[0])``. Per-term
     values are in each agent's ``info["reward_terms"]``.

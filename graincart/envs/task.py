@@ -29,7 +29,7 @@ POSITION_SCALE_REACH = 4.0
 """Relative positions are normalised by this many ``|combine.spout_y|`` (26 m full-scale)."""
 
 TRACTOR_REWARD_WEIGHTS = {
-    "spout_distance": -1.0,
+    "formation": 1.0,
     "inside": 1.0,
     "transfer": 1.0,
     "spill": -2.0,
@@ -41,7 +41,7 @@ TRACTOR_REWARD_WEIGHTS = {
 }
 """Default weights of the tractor's reward terms (see :meth:`FormationTask.reward_terms`)."""
 COMBINE_REWARD_WEIGHTS = {
-    "spout_distance": -1.0,
+    "formation": 1.0,
     "inside": 1.0,
     "transfer": 1.0,
     "spill": -2.0,
@@ -461,17 +461,17 @@ class FormationTask:
     def reward_terms(self) -> dict[str, float]:
         """The tractor's reward terms this step, each in [0, 1]:
 
-        spout_distance: spout-to-bin-centre distance / (4 spout radii), saturated at 1;
-        inside: 1 while the spout is over the bin; transfer, spill: grain moved into the
-        cart / spilled this step, per the auger's full step; collision: 1 on a new
-        contact; jackknife: 1 past ``JACKKNIFE_RAD``; clearance: 1 - clearance / margin
-        (margin = ``deviation_radius / 2``), clipped; control_effort: mean squared change
-        of the normalised action, / 4; violation: 1 if the steering or hitch limit is
-        exceeded.
+        formation: 1 - spout-to-bin-centre distance / (4 spout radii), 0 beyond (positive,
+        so that staying in formation pays more than ending the episode); inside: 1 while
+        the spout is over the bin; transfer, spill: grain moved into the cart / spilled
+        this step, per the auger's full step; collision: 1 on a new contact; jackknife: 1
+        past ``JACKKNIFE_RAD``; clearance: 1 - clearance / margin (margin =
+        ``deviation_radius / 2``), clipped; control_effort: mean squared change of the
+        normalised action, / 4; violation: 1 if the steering or hitch limit is exceeded.
         """
         s = self.state
         return {
-            "spout_distance": min(s.spout_to_cart_m * self._spout_scale, 1.0),
+            "formation": max(1.0 - s.spout_to_cart_m * self._spout_scale, 0.0),
             "inside": float(s.spout_inside),
             "transfer": self._transfer,
             "spill": self._spill,
@@ -486,7 +486,7 @@ class FormationTask:
         """The combine's terms: the tractor's shared ones, and slowdown: how far below its
         recorded speed it runs, 1 at the slowest trim."""
         t = self.reward_terms()
-        terms = {k: t[k] for k in ("spout_distance", "inside", "transfer", "spill", "collision")}
+        terms = {k: t[k] for k in ("formation", "inside", "transfer", "spill", "collision")}
         terms["slowdown"] = max(0.0, 1.0 - self.state.speed_scale) / (1.0 - speed_range[0])
         return terms
 

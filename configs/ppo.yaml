@@ -1,0 +1,31 @@
+# PPO (stable-baselines3) on GrainCart-v0, rl-baselines3-zoo layout: one block per env id.
+# Training fields (see graincart/agents/config.py, TrainConfig, for each one's meaning):
+#   n_timesteps, n_envs, train_envs, env_kwargs, normalize, policy, policy_kwargs,
+#   eval_freq, eval_episodes, eval_env, checkpoint_freq.
+# Every other key is a keyword of stable_baselines3.PPO and is checked against it.
+# Defaults sized for 2 CPU cores: 2 SubprocVecEnv workers, one torch thread.
+GrainCart-v0:
+  n_timesteps: 1000000
+  n_envs: 2
+  train_envs:               # each worker draws one of these per episode
+    - {trajectory: straight}
+    - {trajectory: headland-turn}
+    - {trajectory: finishing-pass}
+  normalize: true           # VecNormalize on observations and rewards, saved with the model
+  policy: MlpPolicy
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0      # start with small exploration noise: large speed noise collides
+  eval_freq: 100000
+  eval_episodes: 1
+  eval_env: {trajectory: headland-turn}
+  checkpoint_freq: 100000
+  # PPO hyperparameters
+  learning_rate: 3.0e-4
+  n_steps: 1024             # per env: 2048 steps per rollout
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0

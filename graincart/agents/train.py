@@ -1,0 +1,338 @@
+"""Train PPO, SAC or the residual agent on ``GrainCart-v0`` with stable-baselines3.
+
+:func:`train` reads top to bottom: the config, the run directory, the vectorised and normalised
+envs, the model (new or resumed), the callbacks (progress bar, TensorBoard, periodic
+evaluation, checkpoints), ``learn``, and the final save. A run directory holds::
+
+    config.yaml              algo, seed, total timesteps and the resolved config block
+    model.zip                the final model       } a "model directory": what
+    vecnormalize.pkl         its normaliser stats   } graincart.agents.loading loads
+    checkpoints/<steps>/     model directories every checkpoint_freq steps (and on interrupt)
+    best/                    the model directory of the best periodic evaluation
+    eval/evaluations.npz     the periodic evaluations (stable-baselines3 EvalCallback format)
+    tb/                      TensorBoard logs
+
+``resume=True`` continues from the newest checkpoint with its normaliser statistics and step
+count until the run's total is reached. Ctrl-C or SIGTERM saves a checkpoint at the current
+step first, so an interrupted run loses no counted steps (the partial rollout not yet trained
+on is collected again).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import yaml
+
+from graincart.agents.config import ENV_ID, ConfigError, TrainConfig, algo_class, parse_block
+from graincart.agents.mixture import EnvMixture
+from graincart.agents.residual import ResidualPlannerWrapper
+
+MODEL_FILE = "model.zip"
+NORMALIZER_FILE = "vecnormalize.pkl"
+RUN_CONFIG_FILE = "config.yaml"
+CHECKPOINT_DIR = "checkpoints"
+EVAL_SEED_OFFSET = 1_000_000
+"""The periodic evaluation env is seeded with ``seed + EVAL_SEED_OFFSET``, away from the
+training envs (``seed + i``) and from the benchmark's seeds."""
+
+
+class TrainingError(ValueError):
+    """A run that cannot start or resume (the message names the directory or file)."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What ``config.yaml`` in a run directory records."""
+
+    algo: str
+    seed: int
+    total_timesteps: int
+    config: TrainConfig
+
+    def to_yaml(self) -> str:
+        block = self.config.to_dict()
+        if self.algo != "residual":
+            del block["residual_scale"]
+        data = {
+            "algo": self.algo,
+            "seed": self.seed,
+            "total_timesteps": self.total_timesteps,
+            ENV_ID: block,
+        }
+        return yaml.safe_dump(data, sort_keys=False)
+
+    @classmethod
+    def read(cls, run_dir: Path) -> RunSpec:
+        path = run_dir / RUN_CONFIG_FILE
+        try:
+            data = yaml.safe_load(path.read_text())
+            algo, seed, total = data["algo"], data["seed"], data["total_timesteps"]
+            block = data[ENV_ID]
+        except FileNotFoundError:
+            raise TrainingError(f"{run_dir} is not a training run: no {RUN_CONFIG_FILE}") from None
+        except (yaml.YAMLError, TypeError, KeyError) as error:
+            raise TrainingError(f"{path}: not a run config ({error!r})") from None
+        return cls(algo, seed, total, parse_block(block, algo, f"{path} [{ENV_ID}]"))
+
+
+def make_env(config: TrainConfig, algo: str, env_kwargs: list[dict[str, Any]]):
+    """A factory for one training env: the mixture of ``env_kwargs`` (residual-wrapped for
+    ``algo="residual"``) inside a ``Monitor``."""
+    from stable_baselines3.common.monitor import Monitor
+
+    def build(kwargs: dict[str, Any]) -> gym.Env:
+        env = gym.make(ENV_ID, **{**kwargs, **config.env_kwargs})
+        if algo == "residual":
+            env = ResidualPlannerWrapper(env, config.residual_scale)
+        return env
+
+    def factory() -> gym.Env:
+        return Monitor(EnvMixture([build(kwargs) for kwargs in env_kwargs]))
+
+    return factory
+
+
+def make_vec_env(config: TrainConfig, algo: str, n_envs: int, seed: int, kwargs_list):
+    """``n_envs`` envs (``SubprocVecEnv`` when more than one), seeded ``seed + i``."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    factories = [make_env(config, algo, kwargs_list) for _ in range(n_envs)]
+    venv = SubprocVecEnv(factories) if n_envs > 1 else DummyVecEnv(factories)
+    venv.seed(seed)
+    return venv
+
+
+def _normalized(venv, config: TrainConfig, stats: Path | None, training: bool):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if not config.normalize:
+        return venv
+    if stats is None:
+        gamma = config.hyperparams.get("gamma", 0.99)
+        return VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=gamma)
+    venv = VecNormalize.load(str(stats), venv)
+    venv.training = training
+    venv.norm_reward = venv.norm_reward and training
+    return venv
+
+
+def save_model_dir(model, directory: Path) -> Path:
+    """Save ``model`` and its normaliser (if any) as a model directory; returns it."""
+    directory.mkdir(parents=True, exist_ok=True)
+    model.save(directory / MODEL_FILE)
+    normalizer = model.get_vec_normalize_env()
+    if normalizer is not None:
+        normalizer.save(str(directory / NORMALIZER_FILE))
+    return directory
+
+
+def checkpoint_dir(run_dir: Path, steps: int) -> Path:
+    return run_dir / CHECKPOINT_DIR / f"{steps:010d}"
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint directory of a run, or None."""
+    root = run_dir / CHECKPOINT_DIR
+    found = sorted(p for p in root.glob("*") if (p / MODEL_FILE).is_file()) if root.is_dir() else []
+    return found[-1] if found else None
+
+
+def _callbacks(config: TrainConfig, algo: str, seed: int, run_dir: Path, target: int, progress):
+    """Progress bar, checkpoints and periodic evaluation for ``model.learn``."""
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    n_envs = config.n_envs
+
+    class Progress(BaseCallback):
+        """A tqdm bar over env steps, starting at the resumed step count."""
+
+        def _on_training_start(self) -> None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(
+                total=target,
+                initial=self.num_timesteps,
+                unit="step",
+                desc=f"train {algo}",
+                disable=not progress,
+                dynamic_ncols=True,
+            )
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.num_timesteps - self.bar.n)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    class Checkpoint(BaseCallback):
+        """Save a model directory every ``checkpoint_freq`` env steps."""
+
+        def _on_step(self) -> bool:
+            every = config.checkpoint_freq
+            if every and self.num_timesteps // every > (self.num_timesteps - n_envs) // every:
+                save_model_dir(self.model, checkpoint_dir(run_dir, self.num_timesteps))
+            return True
+
+    class SaveBest(BaseCallback):
+        """Save the new best evaluated model (with its normaliser) to ``best/``."""
+
+        def _on_step(self) -> bool:
+            save_model_dir(self.model, run_dir / "best")
+            return True
+
+    callbacks = [Progress(), Checkpoint()]
+    if config.eval_freq:
+        eval_env = make_vec_env(config, algo, 1, seed + EVAL_SEED_OFFSET, [config.eval_env])
+        if config.normalize:
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            eval_env = VecNormalize(eval_env, training=False, norm_reward=False)
+        callbacks.append(
+            EvalCallback(
+                eval_env,
+                callback_on_new_best=SaveBest(),
+                n_eval_episodes=config.eval_episodes,
+                eval_freq=max(config.eval_freq // n_envs, 1),
+                log_path=str(run_dir / "eval"),
+                deterministic=True,
+                verbose=0,
+            )
+        )
+    return callbacks
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Turn SIGTERM into KeyboardInterrupt while training (main thread only)."""
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def train(
+    algo: str | None,
+    config: TrainConfig | None,
+    out: str | os.PathLike,
+    *,
+    seed: int = 0,
+    timesteps: int | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    device: str = "cpu",
+) -> Path:
+    """Train ``algo`` with ``config`` into the run directory ``out``; returns ``out``.
+
+    ``timesteps`` overrides ``config.n_timesteps``. With ``resume=True``, ``algo``, ``config``
+    and ``seed`` come from ``out/config.yaml`` (``algo`` may be None or must agree) and training
+    continues from the newest checkpoint. A new run refuses a directory that already holds
+    one. Raises :class:`TrainingError` or :class:`~graincart.agents.config.ConfigError`.
+    """
+    run_dir = Path(out)
+    # 1. The run: new (config given) or resumed (config read back from the run directory).
+    if resume:
+        spec = RunSpec.read(run_dir)
+        if algo is not None and algo != spec.algo:
+            raise TrainingError(f"--resume {run_dir}: the run trains {spec.algo!r}, not {algo!r}")
+        total = timesteps or spec.total_timesteps
+        spec = RunSpec(spec.algo, spec.seed, total, spec.config)
+        start = latest_checkpoint(run_dir)
+        if start is None:
+            raise TrainingError(f"--resume {run_dir}: no checkpoint in {run_dir / CHECKPOINT_DIR}")
+    else:
+        if algo is None or config is None:
+            raise TrainingError("a new run needs algo and config")
+        algo_class(algo)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"seed must be an int >= 0, got {seed!r}")
+        if (run_dir / RUN_CONFIG_FILE).exists():
+            raise TrainingError(
+                f"{run_dir} already holds a training run; use --resume or another --out"
+            )
+        total = config.n_timesteps if timesteps is None else timesteps
+        spec, start = RunSpec(algo, seed, total, config), None
+    if isinstance(total, bool) or not isinstance(total, int) or total < 1:
+        raise ConfigError(f"timesteps must be an int >= 1, got {total!r}")
+    config, algo, seed = spec.config, spec.algo, spec.seed
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / RUN_CONFIG_FILE).write_text(spec.to_yaml())
+
+    # 2. Envs: n_envs workers, each a mixture of the training env keyword sets.
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+
+    torch.set_num_threads(1)
+    set_random_seed(seed)
+    venv = make_vec_env(config, algo, config.n_envs, seed, list(config.train_envs))
+    try:
+        venv = _normalized(venv, config, start and start / NORMALIZER_FILE, training=True)
+    except Exception as error:
+        venv.close()
+        raise TrainingError(
+            f"--resume: normaliser {start / NORMALIZER_FILE} cannot be loaded ({error!r})"
+        ) from None
+
+    # 3. The model: new, or the checkpoint's (optimizer state and step count included).
+    cls = algo_class(algo)
+    if start is None:
+        model = cls(
+            config.policy,
+            venv,
+            seed=seed,
+            device=device,
+            policy_kwargs=config.policy_kwargs or None,
+            tensorboard_log=str(run_dir / "tb"),
+            **config.hyperparams,
+        )
+    else:
+        try:
+            model = cls.load(start / MODEL_FILE, env=venv, device=device)
+        except Exception as error:
+            venv.close()
+            raise TrainingError(
+                f"--resume: checkpoint {start / MODEL_FILE} cannot be loaded ({error!r}); "
+                "delete that checkpoint directory to resume from the one before"
+            ) from None
+        model.tensorboard_log = str(run_dir / "tb")
+    remaining = total - model.num_timesteps
+    if remaining <= 0:
+        venv.close()
+        raise TrainingError(f"{run_dir}: already trained {model.num_timesteps} of {total} steps")
+
+    # 4. Learn, saving a checkpoint if interrupted.
+    callbacks = _callbacks(config, algo, seed, run_dir, total, progress)
+    try:
+        with _sigterm_as_interrupt():
+            model.learn(
+                remaining,
+                callback=callbacks,
+                reset_num_timesteps=start is None,
+                tb_log_name=algo,
+            )
+    except KeyboardInterrupt:
+        save_model_dir(model, checkpoint_dir(run_dir, model.num_timesteps))
+        raise
+    finally:
+        venv.close()
+
+    # 5. The final model directory is the run directory itself.
+    save_model_dir(model, run_dir)
+    save_model_dir(model, checkpoint_dir(run_dir, model.num_timesteps))
+    return run_dir
