@@ -83,6 +83,26 @@ def test_receding_windows_are_continuous():
             assert left[1][d][0] == pytest.approx(right[1][d][0], abs=1e-4)
 
 
+def test_relaxed_continuity_rescues_a_window_and_keeps_what_it_records():
+    """On the S-curve, the second 100 m window cannot inherit the first one's curvature of
+    the deviation: strict C2 windows fail, relaxing that junction plans the whole pass."""
+    from graincart.field.synthetic import s_curve
+
+    traj, vehicles = s_curve(), full_scale()
+    strict = FM.PlannerConfig(window_m=100.0, commit_m=50.0, relax_continuity=False)
+    assert not FM.plan_formation(traj, vehicles, config=strict).feasible
+    plan = FM.plan_formation(traj, vehicles, config=FM.PlannerConfig(window_m=100.0, commit_m=50.0))
+    assert plan.feasible
+    kept = [w.continuity for w in plan.windows]
+    assert kept[0] is None and min(kept[1:]) < 2
+    for w in plan.windows[1:]:
+        left = plan.deviation_jets(np.array([w.sigma0 - 1e-7]), order=2)
+        right = plan.deviation_jets(np.array([w.sigma0 + 1e-7]), order=2)
+        for d in range(w.continuity + 1):
+            for axis in (0, 1):
+                assert left[axis][d][0] == pytest.approx(right[axis][d][0], abs=1e-4)
+
+
 def test_infeasible_plan_says_which_constraint_fails_where(window):
     """A 0.2 m deviation radius cannot clear the header: the plan reports, never pretends."""
     vs = full_scale(deviation_radius=0.2)

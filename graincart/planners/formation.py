@@ -68,6 +68,9 @@ class PlannerConfig:
         window_m: window length along the combine path [m]; None plans one window.
         commit_m: how far a window advances [m] (default: half the window).
         continuity: derivatives of the deviation kept continuous across windows.
+        relax_continuity: when a window is infeasible with ``continuity`` derivatives
+            inherited from the previous one, retry it with fewer (down to the position
+            alone) before giving up; the window records what it kept.
         collision_slots: closest circle pairs constrained per sample (more are added when
             a solution violates a pair).
         solver: ``"casadi"`` or ``"slsqp"``.
@@ -82,6 +85,7 @@ class PlannerConfig:
     window_m: float | None = None
     commit_m: float | None = None
     continuity: int = 2
+    relax_continuity: bool = True
     collision_slots: int = 6
     solver: SolverName = "casadi"
     min_progress: float = 0.2
@@ -473,6 +477,8 @@ class Window:
     objective: float
     status: str
     solve_time_s: float
+    continuity: int | None = None
+    """Derivatives of the deviation continuous with the previous window (None: the first)."""
 
 
 def shift_polynomial(coeffs, start: float, ratio: float) -> np.ndarray:
@@ -648,24 +654,26 @@ def plan_formation(
         if s_end - s1 < 0.25 * window:  # fold a short remainder into this window
             s1 = s_end
         samples = WindowSamples.from_trajectory(trajectory, s0, s1, config.n_points)
+        times = _time_of_sigma(trajectory, samples.sigma)
         if prev is None:
-            n_fixed = config.fixed_start
-            fixed = np.zeros((2, n_fixed))
+            attempts = [(None, np.zeros((2, config.fixed_start)))]
         else:
-            n_fixed = config.continuity + 1
             start = (s0 - prev.sigma0) / (prev.sigma1 - prev.sigma0)
             ratio = (s1 - s0) / (prev.sigma1 - prev.sigma0)
-            shifted = [
-                shift_polynomial(prev.coeffs[i * nc : (i + 1) * nc], start, ratio) for i in (0, 1)
-            ]
-            fixed = np.stack([sh[:n_fixed] for sh in shifted])
-        x0 = np.zeros(2 * (nc - n_fixed))
-        times = _time_of_sigma(trajectory, samples.sigma)
+            shifted = np.stack(
+                [shift_polynomial(prev.coeffs[i * nc : (i + 1) * nc], start, ratio) for i in (0, 1)]
+            )
+            lowest = 0 if config.relax_continuity else config.continuity
+            attempts = [(k, shifted[:, : k + 1]) for k in range(config.continuity, lowest - 1, -1)]
         tic = time.perf_counter()
-        win, bad = _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times)
+        for continuity, fixed in attempts:
+            x0 = np.zeros(2 * (nc - fixed.shape[1]))
+            win, bad = _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times)
+            if not bad:
+                break
         elapsed = time.perf_counter() - tic
         t_total += elapsed
-        windows.append(replace(win, solve_time_s=elapsed))
+        windows.append(replace(win, solve_time_s=elapsed, continuity=continuity))
         violations += bad
         if progress is not None:
             progress(s1 - s_start, s_end - s_start)
