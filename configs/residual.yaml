@@ -6,12 +6,16 @@ GrainCart-v0:
   n_timesteps: 300000
   n_envs: 2
   residual_scale: 0.3       # |correction| <= 0.3 action units (action range is [-1, 1])
-  train_envs:               # the disturbances the planner's model leaves out
+  train_envs:               # the disturbances the planner's model leaves out, and the paths
     - {trajectory: finishing-pass}
     - {trajectory: finishing-pass, gnss_noise: 0.1}
     - {trajectory: finishing-pass, gnss_noise: 0.3}
     - {trajectory: finishing-pass, actuation_delay: 0.3}
     - {trajectory: finishing-pass, wheel_slip: 0.3}
+    - {trajectory: headland-turn}
+    - {trajectory: s-curve}
+    - {trajectory: speed-changes}
+    - {preset: lab, trajectory: finishing-pass}
   normalize: true
   policy: MlpPolicy
   policy_kwargs:

@@ -991,7 +991,7 @@ def _parse_seeds(text: str) -> list[int]:
             return list(range(first, last + 1))
         return [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise ValueError(f"--seeds {text!r}: expected 'A-B' or 'A,B,C' (integers)") from None
+        raise CliError(f"--seeds {text!r}: expected 'A-B' or 'A,B,C' (integers)") from None
 
 
 def _parse_policies(values: list[str]) -> dict[str, str]:
@@ -1001,7 +1001,7 @@ def _parse_policies(values: list[str]) -> dict[str, str]:
         if not sep:
             name, spec = value.partition(":")[0], value
         if name in policies:
-            raise ValueError(f"--policy {value!r}: the name {name!r} is given twice")
+            raise CliError(f"--policy {value!r}: the name {name!r} is given twice")
         policies[name] = spec
     return policies
 
@@ -1033,7 +1033,8 @@ def cmd_leaderboard(args) -> int:
     """``graincart leaderboard``: LEADERBOARD.md and charts from results files."""
     from graincart.bench import read_results, render_leaderboard
 
-    path = render_leaderboard(read_results(args.results), args.out, baseline_policy=args.baseline)
+    results = [result for source in args.results for result in read_results(source)]
+    path = render_leaderboard(results, args.out, baseline_policy=args.baseline)
     print(f"leaderboard -> {path}")
     return 0
 

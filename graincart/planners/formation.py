@@ -656,7 +656,7 @@ def plan_formation(
         samples = WindowSamples.from_trajectory(trajectory, s0, s1, config.n_points)
         times = _time_of_sigma(trajectory, samples.sigma)
         if prev is None:
-            attempts = [(None, np.zeros((2, config.fixed_start)))]
+            attempts = [np.zeros((2, config.fixed_start))]
         else:
             start = (s0 - prev.sigma0) / (prev.sigma1 - prev.sigma0)
             ratio = (s1 - s0) / (prev.sigma1 - prev.sigma0)
@@ -664,15 +664,16 @@ def plan_formation(
                 [shift_polynomial(prev.coeffs[i * nc : (i + 1) * nc], start, ratio) for i in (0, 1)]
             )
             lowest = 0 if config.relax_continuity else config.continuity
-            attempts = [(k, shifted[:, : k + 1]) for k in range(config.continuity, lowest - 1, -1)]
+            attempts = [shifted[:, : k + 1] for k in range(config.continuity, lowest - 1, -1)]
         tic = time.perf_counter()
-        for continuity, fixed in attempts:
+        for fixed in attempts:
             x0 = np.zeros(2 * (nc - fixed.shape[1]))
             win, bad = _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times)
             if not bad:
                 break
         elapsed = time.perf_counter() - tic
         t_total += elapsed
+        continuity = None if prev is None else fixed.shape[1] - 1
         windows.append(replace(win, solve_time_s=elapsed, continuity=continuity))
         violations += bad
         if progress is not None:
