@@ -66,5 +66,5 @@ def test_montana_wheat_pass():
 def test_infeasible_scenario_is_refused():
     """R = 0.2 m cannot move the tractor clear of the header circles: a clear error."""
     env = gym.make("GrainCart-v0", preset=full_scale(deviation_radius=0.2), trajectory="straight")
-    with pytest.raises(PlannerPolicyError, match="no feasible formation plan"):
+    with pytest.raises(PlannerPolicyError, match=r"no feasible formation plan .*solver: "):
         FlatnessPlannerPolicy(env)

@@ -107,7 +107,7 @@ def test_every_scenario_makes_a_valid_env(name):
         env.close()
 
 
-@pytest.mark.parametrize("name", ["lab-robots", "speed-changes"])
+@pytest.mark.parametrize("name", ["lab-robots", "speed-changes", "s-curve"])
 def test_planner_is_feasible(name):
     from graincart.agents.planner_policy import FlatnessPlannerPolicy
 

@@ -74,8 +74,13 @@ class FlatnessPlannerPolicy:
         traj = base.combine_trajectory
         self.plan = cached_plan(traj, self.vehicles, base.offset, config)
         if not self.plan.feasible:
+            last = self.plan.windows[-1]
             lines = "; ".join(str(v) for v in self.plan.violations[:5])
-            raise PlannerPolicyError(f"no feasible formation plan for this scenario: {lines}")
+            raise PlannerPolicyError(
+                f"no feasible formation plan for this scenario: window {last.sigma0:.0f}-"
+                f"{last.sigma1:.0f} m along the path (solver: {last.status}, continuity kept: "
+                f"{last.continuity}): {lines}"
+            )
         t = np.arange(traj.t_start, traj.t_end, reference_dt)
         t = np.append(t, traj.t_end)
         s = self.plan.states(t)

@@ -77,7 +77,7 @@ def policy_spec(spec: PolicySpec | tuple | str) -> PolicySpec:
         directory = model_directory(path)
     except PolicyLoadError as error:
         raise EvaluationError(f"{kind} policy: {error}") from None
-    return PolicySpec(kind, str(directory.resolve()))
+    return PolicySpec(kind, str(directory))
 
 
 def make_policy(spec: PolicySpec | tuple | str, env):
