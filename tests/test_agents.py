@@ -144,7 +144,13 @@ def params(run_dir: Path):
 
 def test_tiny_training_saves_loads_and_evaluates(tmp_path):
     run = train("ppo", tiny(), tmp_path / "run", seed=0, timesteps=256, progress=False)
-    for name in ("config.yaml", "model.zip", "vecnormalize.pkl", "best/model.zip"):
+    for name in (
+        "config.yaml",
+        "model.zip",
+        "vecnormalize.pkl",
+        "best/model.zip",
+        "evaluations.png",
+    ):
         assert (run / name).is_file(), name
     assert (run / "eval" / "evaluations.npz").is_file()
     assert latest_checkpoint(run).name == f"{256:010d}"

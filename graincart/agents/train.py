@@ -332,7 +332,37 @@ def train(
     finally:
         venv.close()
 
-    # 5. The final model directory is the run directory itself.
+    # 5. The final model directory is the run directory itself; the curve of its evaluations.
     save_model_dir(model, run_dir)
     save_model_dir(model, checkpoint_dir(run_dir, model.num_timesteps))
+    plot_evaluations(run_dir)
     return run_dir
+
+
+def plot_evaluations(run_dir: str | os.PathLike) -> Path | None:
+    """Plot ``eval/evaluations.npz`` (mean return and episode length against env steps) to
+    ``<run_dir>/evaluations.png``; None when the run made no periodic evaluation."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    run_dir = Path(run_dir)
+    source = run_dir / "eval" / "evaluations.npz"
+    if not source.is_file():
+        return None
+    data = np.load(source)
+    steps, returns, lengths = data["timesteps"], data["results"], data["ep_lengths"]
+    fig = Figure(figsize=(9, 3.2), layout="constrained")
+    ax_return, ax_length = fig.subplots(1, 2)
+    for ax, values, label in (
+        (ax_return, returns, "evaluation return"),
+        (ax_length, lengths, "evaluation episode length [steps]"),
+    ):
+        ax.plot(steps, values.mean(axis=1), marker="o")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    env = ", ".join(f"{k}={v}" for k, v in RunSpec.read(run_dir).config.eval_env.items())
+    fig.suptitle(f"{run_dir.name}: periodic deterministic evaluation on {env}")
+    path = run_dir / "evaluations.png"
+    fig.savefig(path, dpi=100)
+    return path
