@@ -3,7 +3,7 @@
 # Training fields: see graincart/agents/config.py (TrainConfig); every other key is a keyword
 # of stable_baselines3.PPO and is checked against it.
 GrainCart-v0:
-  n_timesteps: 300000
+  n_timesteps: 500000
   n_envs: 2
   residual_scale: 0.3       # |correction| <= 0.3 action units (action range is [-1, 1])
   train_envs:               # the disturbances the planner's model leaves out, and the paths
@@ -16,6 +16,8 @@ GrainCart-v0:
     - {trajectory: s-curve}
     - {trajectory: speed-changes}
     - {preset: lab, trajectory: finishing-pass}
+    - {preset: lab, trajectory: headland-turn}
+    - {preset: lab, trajectory: finishing-pass, gnss_noise: 0.01}
   normalize: true
   policy: MlpPolicy
   policy_kwargs:

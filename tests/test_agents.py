@@ -113,11 +113,12 @@ def test_residual_wrapper_zero_correction_is_the_planner():
     planner = FlatnessPlannerPolicy(env)
     obs, _ = env.reset(seed=3)
     wobs, _ = wrapped.reset(seed=3)
-    assert wrapped.observation_space.shape == (env.observation_space.shape[0] + 2,)
+    assert wrapped.observation_space.shape == (env.observation_space.shape[0] + 3,)
     for _ in range(50):
         action, _ = planner.predict(obs)
-        np.testing.assert_allclose(wobs[-2:], action, atol=1e-6)
-        np.testing.assert_array_equal(wobs[:-2], obs)
+        np.testing.assert_allclose(wobs[-3:-1], action, atol=1e-6)
+        np.testing.assert_array_equal(wobs[:-3], obs)
+        assert wobs[-1] == -1.0  # full-scale: car-like steering
         obs, *_ = env.step(action)
         wobs, _, _, _, info = wrapped.step(np.zeros(2))
         np.testing.assert_allclose(info["executed_action"], action, atol=1e-6)

@@ -302,3 +302,18 @@ def test_step_checks_its_commands():
         world.step(float("nan"), 0.0)
     with pytest.raises(ValueError, match="speed_scale"):
         world.step(1.0, 0.0, -1.0)
+
+
+@pytest.mark.parametrize("name", ["full-scale", "lab"])
+def test_perturbed_starts_keep_a_quarter_radius_clear(name):
+    """Every perturbed start leaves >= R/4 to the combine (closer ones are redrawn)."""
+    import gymnasium as gym
+
+    import graincart  # noqa: F401
+    from graincart.envs.world import START_CLEARANCE_RADII
+
+    vehicles = preset(name)
+    env = gym.make("GrainCart-v0", preset=name)
+    clearances = [env.reset(seed=seed)[1]["min_clearance_m"] for seed in range(40)]
+    assert min(clearances) >= START_CLEARANCE_RADII * vehicles.deviation_radius - 1e-9
+    assert len(set(clearances)) > 30  # still perturbed

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from graincart.agents.config import ConfigError, algo_class
-from graincart.agents.residual import ResidualPlanner
+from graincart.agents.residual import EXTRA_OBSERVATIONS, ResidualPlanner
 from graincart.agents.train import MODEL_FILE, NORMALIZER_FILE, RUN_CONFIG_FILE, RunSpec
 
 KINDS = ("ppo", "sac", "residual")
@@ -121,7 +121,7 @@ def load_policy(kind: str, path: str | os.PathLike, env) -> LearnedPolicy:
         ) from None
     normalizer = _load_normalizer(directory / NORMALIZER_FILE) if spec.config.normalize else None
     residual = ResidualPlanner(env, spec.config.residual_scale) if kind == "residual" else None
-    expected = env.observation_space.shape[0] + (2 if residual else 0)
+    expected = env.observation_space.shape[0] + (EXTRA_OBSERVATIONS if residual else 0)
     for name, space, size in (
         ("observation", model.observation_space, expected),
         ("action", model.action_space, env.action_space.shape[0]),

@@ -102,8 +102,10 @@ class GrainCartEnv(gym.Env):
     The combine at the start of its trajectory with ``initial_tank_fill`` of grain; the
     cart axle at the formation offset perturbed uniformly by up to ``start_perturbation``
     metres per axis, cart and tractor headings by up to ``start_perturbation /
-    cart.hitch_length`` rad; tractor and cart moving at the cart's nominal speed. The auger
-    starts ``unload_start_s`` seconds in and runs until the tank is empty or the cart full.
+    cart.hitch_length`` rad, redrawn while any gap to the combine is below a quarter of
+    the deviation radius (0.5 m full-scale); tractor and cart moving at the cart's nominal
+    speed. The auger starts ``unload_start_s`` seconds in and runs until the tank is empty
+    or the cart full.
 
     ## Episode End
 

@@ -65,7 +65,11 @@ FILL_DISTANCE_HEADER_WIDTHS = 280.0
 """Default yield: a full tank every this many header widths of travel (3.5 t/ha full-scale)."""
 START_DRAWS = 100
 """Draws of the start perturbation before falling back to the exact formation, when each
-puts the tractor or cart in contact with the combine."""
+puts the tractor or cart closer to the combine than :data:`START_CLEARANCE_RADII`."""
+START_CLEARANCE_RADII = 0.25
+"""A perturbed start is kept when every gap is at least this many ``deviation_radius`` (0.5 m
+full-scale, 5 cm lab): closer starts with the tractor heading in cannot be saved (the lab
+planner collided 0.3 s into 3 of 20 such starts)."""
 FRICTION_PASSES = 2
 """Gauss-Seidel passes over the tractor's two axle constraints (car-like model)."""
 _SPEED_EPS = 0.01
@@ -498,9 +502,10 @@ class World:
     def reset(self, rng: np.random.Generator | int | None = None) -> None:
         """Rebuild the Space and put the vehicles in formation at the track start.
 
-        The cart axle starts at the offset (perturbed by ``start_perturbation``), heading
-        along its nominal path, the tractor ahead of it on the hitch, both moving at the
-        cart's nominal speed. ``rng`` (a Generator or a seed) drives every random draw.
+        The cart axle starts at the offset (perturbed by ``start_perturbation``, redrawn while
+        a gap is below :data:`START_CLEARANCE_RADII` ``deviation_radius``), heading along its
+        nominal path, the tractor ahead of it on the hitch, both moving at the cart's
+        nominal speed. ``rng`` (a Generator or a seed) drives every random draw.
         """
         self.rng = np.random.default_rng(rng)
         self._build()
@@ -517,7 +522,8 @@ class World:
         for _ in range(START_DRAWS):
             u = self.rng.uniform(-1.0, 1.0, 4) * self.start_perturbation
             cart, tractor, speed = self._start(*u.tolist())
-            if self._clearance(self._pose_c, tractor, cart) > 0.0:
+            gap = START_CLEARANCE_RADII * v.deviation_radius
+            if self._clearance(self._pose_c, tractor, cart) >= gap:
                 break
         else:
             cart, tractor, speed = self._start(0.0, 0.0, 0.0, 0.0)
