@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from graincart.bench.leaderboard import (
+    ACCURACY_METRIC,
     N_BOOT,
     SCORE_METRIC,
     LeaderboardError,
@@ -173,10 +174,39 @@ def test_reproduce_commands_come_from_the_results(leaderboard):
     assert "- `ppo`:\n  - `graincart bench --policy ppo --scenario straight`" in section
 
 
+def test_a_command_shared_by_every_policy_is_listed_once(tmp_path):
+    rng = np.random.default_rng(5)
+    command = ["graincart", "bench", "--policy", "planner", "--policy", "ppo:models/ppo"]
+    results = [
+        dict(_run(policy, "straight", seed, 0, _metrics(rng, policy)), command=command)
+        for policy in ("planner", "ppo")
+        for seed in SEEDS
+    ]
+    section = _section(render_leaderboard(results, tmp_path).read_text(), "Scenario `straight`")
+    reproduce = section[section.index("Reproduce:") :]
+    assert reproduce.count("graincart bench") == 1
+    assert "- all: `graincart bench --policy planner --policy ppo:models/ppo`" in reproduce
+
+
+def test_accuracy_aggregate_is_the_iqm_of_lower_is_better_scores(results, leaderboard):
+    _, markdown = leaderboard
+    rows = _table(_section(markdown, f"Aggregate: {ACCURACY_METRIC}"))
+    for policy in POLICIES:
+        scores = {}
+        for scenario in SCENARIOS:
+            baseline = _seed_values(results, scenario, "planner", ACCURACY_METRIC).mean()
+            scores[scenario] = [
+                normalized_score(value, baseline, higher_is_better=False)
+                for value in _seed_values(results, scenario, policy, ACCURACY_METRIC)
+            ]
+        expected = stratified_bootstrap_iqm(scores, n_boot=N_BOOT)
+        assert rows[f"`{policy}`"]["IQM [95% CI]"] == _interval(expected, 3)
+
+
 def test_charts_are_written_and_referenced_by_relative_path(leaderboard):
     path, markdown = leaderboard
     references = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", markdown)
-    assert len(references) == 1 + len(SCENARIOS)
+    assert len(references) == 2 + len(SCENARIOS)
     for reference in references:
         assert not reference.startswith("/")
         assert (path.parent / reference).read_bytes().startswith(b"\x89PNG\r\n\x1a\n")

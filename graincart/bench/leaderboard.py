@@ -2,11 +2,11 @@
 
 Per scenario: a table of policies x :data:`MAIN_METRICS`, each cell the mean over seeds with its
 95 % percentile-bootstrap CI (a seed's value is the mean over its episodes), a bar chart of
-:data:`CHART_METRICS` and the commands that reproduce each entry. Aggregate: the IQM of the
+:data:`CHART_METRICS` and the commands that reproduce each entry. Aggregates: the IQM of the
 :data:`SCORE_METRIC` score normalised to the baseline policy per scenario, with a stratified
-bootstrap CI (:mod:`graincart.bench.stats`). The markdown depends only on the results (sorted,
-fixed float formats, fixed bootstrap seed), so rendering the same results twice gives the same
-bytes.
+bootstrap CI (:mod:`graincart.bench.stats`), and the same for :data:`ACCURACY_METRIC`. The
+markdown depends only on the results (sorted, fixed float formats, fixed bootstrap seed), so
+rendering the same results twice gives the same bytes.
 """
 
 from __future__ import annotations
@@ -54,12 +54,17 @@ SCORE_METRIC = "transferred_kg"
 falls with spills and with episodes cut short by a collision or jackknife (unlike
 ``transferred_pct``, which a policy crashing after a clean start still scores 100 on)."""
 
+ACCURACY_METRIC = "spout_dist_mean_m"
+"""Metric of the second aggregate, formation accuracy: where every policy delivers all the
+grain, the spout's mean distance from the bin centre still tells them apart."""
+
 N_BOOT = 2000
 BOOTSTRAP_SEED = 0
 CONFIDENCE = 0.95
 CHART_DIR = "charts"
 LEADERBOARD_FILE = "LEADERBOARD.md"
 AGGREGATE_CHART = "aggregate_iqm.png"
+ACCURACY_CHART = "aggregate_accuracy_iqm.png"
 SCORE_DECIMALS = 3
 _DECIMALS_BY_UNIT = {"%": 1, "m": 2, "kg": 0, "s": 1, "ms": 2, "count": 2, "fraction": 3}
 _ARROW = {True: "↑", False: "↓", None: ""}
@@ -179,28 +184,29 @@ class _Aggregate:
     n_seeds: int
 
 
-def _aggregate(board: _Board, baseline: str) -> dict[str, _Aggregate | None]:
-    """Per policy (baseline first), the stratified-bootstrap IQM of the normalised score.
-
-    None for a policy with no :data:`SCORE_METRIC` value in any scenario.
+def _aggregate(
+    board: _Board, baseline: str, metric: str = SCORE_METRIC
+) -> dict[str, _Aggregate | None]:
+    """Per policy (baseline first), the stratified-bootstrap IQM of ``metric`` normalised to
+    the baseline per scenario. None for a policy with no ``metric`` value in any scenario.
     """
-    higher_is_better = METRICS[SCORE_METRIC].higher_is_better
+    higher_is_better = METRICS[metric].higher_is_better
     scores: dict[str, dict[str, np.ndarray]] = {}
     for scenario, by_policy in board.entries.items():
-        baseline_values = by_policy[baseline].seed_values(SCORE_METRIC)
+        baseline_values = by_policy[baseline].seed_values(metric)
         if baseline_values.size == 0:
             raise LeaderboardError(
-                f"scenario {scenario!r}: baseline {baseline!r} has no {SCORE_METRIC!r} value"
+                f"scenario {scenario!r}: baseline {baseline!r} has no {metric!r} value"
             )
         baseline_mean = float(baseline_values.mean())
         for policy, entry in by_policy.items():
             try:
                 normalised = [
                     normalized_score(value, baseline_mean, higher_is_better=higher_is_better)
-                    for value in entry.seed_values(SCORE_METRIC)
+                    for value in entry.seed_values(metric)
                 ]
             except StatsError as error:
-                raise LeaderboardError(f"scenario {scenario!r}, {SCORE_METRIC}: {error}") from error
+                raise LeaderboardError(f"scenario {scenario!r}, {metric}: {error}") from error
             if normalised:
                 scores.setdefault(policy, {})[scenario] = np.asarray(normalised)
     return {
@@ -273,9 +279,13 @@ def _header_lines(board: _Board, baseline: str) -> list[str]:
 
 
 def _aggregate_lines(
-    board: _Board, aggregate: Mapping[str, _Aggregate | None], baseline: str
+    board: _Board,
+    aggregate: Mapping[str, _Aggregate | None],
+    baseline: str,
+    metric: str = SCORE_METRIC,
+    chart: str = AGGREGATE_CHART,
 ) -> list[str]:
-    """The aggregate section: IQM table and chart."""
+    """An aggregate section: IQM table and chart."""
     rows = []
     for policy, result in aggregate.items():
         cells = (
@@ -288,11 +298,24 @@ def _aggregate_lines(
             ]
         )
         rows.append([_code(policy), board.kinds[policy], *cells])
+    if metric == SCORE_METRIC:
+        heading = "## Aggregate"
+        note = []
+    else:
+        heading = f"## Aggregate: {metric}"
+        note = [
+            "",
+            f"Formation accuracy: the same IQM for {_code(metric)} (lower is better, so the "
+            "normalised score is 1 - (value - baseline) / |baseline|), over the seeds where "
+            "the auger ran; read it with the grain score above, since a run that ends before "
+            "unloading has no spout distance.",
+        ]
     return [
         "",
-        "## Aggregate",
+        heading,
+        *note,
         "",
-        f"Interquartile mean (IQM) over all seeds of all scenarios of the {_code(SCORE_METRIC)} "
+        f"Interquartile mean (IQM) over all seeds of all scenarios of the {_code(metric)} "
         f"score normalised to {_code(baseline)} per scenario: 1 + (value - baseline) / |baseline| "
         "when higher is better, 1 - (value - baseline) / |baseline| when lower is better, "
         f"baseline = {_code(baseline)}'s mean over seeds, so 1 = {_code(baseline)} and more is "
@@ -306,7 +329,7 @@ def _aggregate_lines(
             rows,
         ),
         "",
-        f"![IQM of the normalised {SCORE_METRIC} score]({CHART_DIR}/{AGGREGATE_CHART})",
+        f"![IQM of the normalised {metric} score]({CHART_DIR}/{chart})",
     ]
 
 
@@ -328,12 +351,15 @@ def _scenario_lines(
         for policy in intervals
     ]
     description = board.scenarios[scenario]
-    reproduce = [
+    commands = {policy: by_policy[policy].commands for policy in intervals}
+    shared = set.intersection(*(set(c) for c in commands.values()))
+    reproduce = [f"- all: {_code(command)}" for command in sorted(shared)] + [
         line
-        for policy in intervals
+        for policy, own in commands.items()
+        if set(own) - shared
         for line in (
             f"- {_code(policy)}:",
-            *(f"  - {_code(command)}" for command in by_policy[policy].commands),
+            *(f"  - {_code(command)}" for command in own if command not in shared),
         )
     ]
     return [
@@ -442,6 +468,7 @@ def _aggregate_chart(
     aggregate: Mapping[str, _Aggregate | None],
     colours: Mapping[str, str],
     baseline: str,
+    metric: str = SCORE_METRIC,
 ) -> None:
     """Save each policy's IQM normalised score as a point with its CI, values to the right."""
     figure = Figure(figsize=(8, 1.4 + 0.5 * len(aggregate)), layout="constrained")
@@ -466,7 +493,7 @@ def _aggregate_chart(
     ax.set_yticks(range(len(aggregate)), list(aggregate))
     ax.set_ylim(len(aggregate) - 0.5, -0.5)
     ax.margins(x=0.1)
-    ax.set_xlabel(f"normalised {SCORE_METRIC} score (dashed: {baseline} = 1)")
+    ax.set_xlabel(f"normalised {metric} score (dashed: {baseline} = 1)")
     ax.set_title(f"IQM over all scenarios and seeds, {CONFIDENCE:.0%} stratified-bootstrap CI")
     figure.savefig(path, dpi=100)
 
@@ -488,6 +515,7 @@ def render_leaderboard(
     _check_baseline(board, baseline_policy)
     chart_files = _chart_file_names(board.entries)
     aggregate = _aggregate(board, baseline_policy)
+    accuracy = _aggregate(board, baseline_policy, ACCURACY_METRIC)
     out_dir = Path(out_dir)
     chart_dir = out_dir / CHART_DIR
     chart_dir.mkdir(parents=True, exist_ok=True)
@@ -496,9 +524,13 @@ def render_leaderboard(
         for index, policy in enumerate(_ordered(board.kinds, baseline_policy))
     }
     _aggregate_chart(chart_dir / AGGREGATE_CHART, aggregate, colours, baseline_policy)
+    _aggregate_chart(
+        chart_dir / ACCURACY_CHART, accuracy, colours, baseline_policy, ACCURACY_METRIC
+    )
     lines = [
         *_header_lines(board, baseline_policy),
         *_aggregate_lines(board, aggregate, baseline_policy),
+        *_aggregate_lines(board, accuracy, baseline_policy, ACCURACY_METRIC, ACCURACY_CHART),
     ]
     for scenario, chart_file in chart_files.items():
         by_policy = board.entries[scenario]
