@@ -5,12 +5,17 @@
 # Every other key is a keyword of stable_baselines3.PPO and is checked against it.
 # Defaults sized for 2 CPU cores: 2 SubprocVecEnv workers, one torch thread.
 GrainCart-v0:
-  n_timesteps: 1000000
+  n_timesteps: 2000000
   n_envs: 2
   train_envs:               # each worker draws one of these per episode
     - {trajectory: straight}
     - {trajectory: headland-turn}
     - {trajectory: finishing-pass}
+    - {trajectory: speed-changes}
+    - {trajectory: s-curve}
+    - {trajectory: finishing-pass, actuation_delay: 0.3}
+    - {trajectory: finishing-pass, gnss_noise: 0.1}
+    - {preset: lab, trajectory: finishing-pass}
   normalize: true           # VecNormalize on observations and rewards, saved with the model
   policy: MlpPolicy
   policy_kwargs:
