@@ -166,6 +166,8 @@ def _callbacks(config: TrainConfig, algo: str, seed: int, run_dir: Path, target:
             )
 
         def _on_step(self) -> bool:
+            if self.num_timesteps > self.bar.total:  # PPO finishes its last rollout
+                self.bar.total = self.num_timesteps
             self.bar.update(self.num_timesteps - self.bar.n)
             return True
 
