@@ -60,9 +60,9 @@ solve_window = FM._solve_window
 time_of_sigma = FM._time_of_sigma
 
 
-def casadi_stats(solver: FM.CasadiSolver, n_fixed: int) -> dict:
+def casadi_stats(solver: FM.CasadiSolver) -> dict:
     """``stats()`` of the last NLP call of ``solver`` (its cached CasADi Function)."""
-    return dict(solver._solvers[n_fixed][0].stats())
+    return dict(solver.last.stats())
 
 
 # --
@@ -119,7 +119,7 @@ class _Timed:
         wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
         stats = None
         if isinstance(self.inner, FM.CasadiSolver):
-            stats = casadi_stats(self.inner, prob.fixed.shape[1])
+            stats = casadi_stats(self.inner)
         self.calls.append((wall, cpu, stats))
         return out
 

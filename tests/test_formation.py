@@ -133,3 +133,64 @@ def test_bad_inputs_raise_clear_errors(window):
         FM.PlannerConfig(solver="cfsqp")
     with pytest.raises(FM.PlannerError, match="window_m"):
         FM.PlannerConfig(window_m=-1.0)
+
+
+def _recorded(solver):
+    """``solver`` whose ``solve`` records the number of samples of each NLP call."""
+    calls = []
+    inner = solver.solve
+
+    def solve(prob):
+        calls.append(len(prob.samples.tau))
+        return inner(prob)
+
+    solver.solve = solve
+    return solver, calls
+
+
+def _screened_and_full(window, n_points, sample_slots=FM.PlannerConfig.sample_slots):
+    """Window solves with ``sample_slots`` and of the full problem: (config, [(Window, bad,
+    NLP sizes)]) for screened, then full."""
+    traj, vs = window, full_scale()
+    offset = tuple(float(v) for v in vs.nominal_offset())
+    s0, s1 = (float(x) for x in traj.sigma([traj.t_start, traj.t_end]))
+    samples = FM.WindowSamples.from_trajectory(traj, s0, s1, n_points)
+    times = FM._time_of_sigma(traj, samples.sigma)
+    out = []
+    for slots in (sample_slots, None):
+        cfg = FM.PlannerConfig(n_points=n_points, sample_slots=slots)
+        solver, calls = _recorded(FM.CasadiSolver(vs, offset, cfg))
+        win, bad = FM._solve_window(
+            solver, samples, np.zeros((2, 0)), np.zeros(10), vs, offset, cfg, times
+        )
+        out.append((win, bad, calls))
+    return out
+
+
+def _assert_same_optimum(screened, full, n_points):
+    (win, bad, _), (ref, ref_bad, ref_calls) = screened, full
+    assert ref_calls == [n_points] * len(ref_calls) and not ref_bad
+    assert win.status == "Solve_Succeeded" and not bad, [str(v) for v in bad]
+    assert win.objective == pytest.approx(ref.objective, rel=1e-6)
+    np.testing.assert_allclose(win.coeffs, ref.coeffs, atol=1e-4)
+
+
+def test_screened_solve_reaches_the_full_optimum(window):
+    screened, full = _screened_and_full(window, 100)
+    assert max(screened[2]) <= FM.PlannerConfig.sample_slots  # never fell back
+    _assert_same_optimum(screened, full, 100)
+
+
+@pytest.mark.slow
+def test_screened_solve_reaches_the_full_optimum_at_1000_points(window):
+    screened, full = _screened_and_full(window, 1000)
+    assert max(screened[2]) <= FM.PlannerConfig.sample_slots
+    _assert_same_optimum(screened, full, 1000)
+
+
+@pytest.mark.parametrize("slots", [5, 14])
+def test_window_needing_more_samples_than_slots_falls_back(window, slots):
+    """5 slots cannot hold the first subset, 14 not the final one: both solve every sample."""
+    screened, full = _screened_and_full(window, 100, sample_slots=slots)
+    assert screened[2][-1] == 100
+    _assert_same_optimum(screened, full, 100)

@@ -18,13 +18,18 @@ plan is purely geometric and a stopping combine is harmless (see
 :mod:`graincart.planners.flatness`); the polynomials run in tau = (sigma - sigma_0) / W on
 [0, 1], W the window length. Time enters only when a plan is evaluated.
 
-**Solvers.** ``"casadi"``: the problem is built once per shape (points, order, fixed
-coefficients) as a CasADi SX graph with the combine samples as parameters, and solved
-with ``sqpmethod`` + qpOASES, warm-started. ``"slsqp"``: the same formulation evaluated
-with numpy (the same jet code) and scipy's SLSQP with finite-difference Jacobians, the
-nearest Python analogue of the paper's CFSQP. Collision pairs enter through ``slots``: the
-``collision_slots`` closest pairs at each sample are constraints; after a solve every pair
-is checked and violated ones are added, so no pair is missed.
+**Solvers.** ``"casadi"``: the problem is built once per shape (sample slots, order, fixed
+coefficients) as a CasADi SX graph with the combine samples and their tau as parameters,
+and solved with ``sqpmethod`` + qpOASES, warm-started. It holds ``sample_slots`` samples,
+not all: a window starts from a screened subset (samples spread over it, and where each
+constraint is largest at the start); after each solve every constraint is checked at every
+sample, the violated local maxima are added and the NLP is solved again, until none is
+left. The optimum of that relaxation is feasible for the whole window, hence its optimum.
+``"slsqp"``: the full problem evaluated with numpy (the same jet code) and scipy's SLSQP with
+finite-difference Jacobians, the nearest Python analogue of the paper's CFSQP. Collision
+pairs enter through ``slots``: the ``collision_slots`` closest pairs at each sample are
+constraints; after a solve every pair is checked and violated ones are added, so no pair is
+missed.
 
 **Field-length tracks** are planned in receding windows of ``window_m`` metres that
 advance by ``commit_m``; each new window's first ``continuity + 1`` coefficients per axis
@@ -74,6 +79,11 @@ class PlannerConfig:
         collision_slots: closest circle pairs constrained per sample (more are added when
             a solution violates a pair).
         solver: ``"casadi"`` or ``"slsqp"``.
+        sample_slots: CasADi only: samples the NLP holds (it is built for half and for all
+            of them); a window's ``n_points`` are screened into them by constraint
+            generation (solve, check every sample, add the violated ones, re-solve warm), and
+            a window that needs more solves every sample. None solves every sample, as SLSQP
+            (the reference) always does.
         min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
         max_iter: SQP iteration limit.
         tol: feasibility tolerance of the final check, in constraint units.
@@ -88,6 +98,7 @@ class PlannerConfig:
     relax_continuity: bool = True
     collision_slots: int = 6
     solver: SolverName = "casadi"
+    sample_slots: int | None = 32
     min_progress: float = 0.2
     max_iter: int = 50
     tol: float = 1e-6
@@ -103,6 +114,8 @@ class PlannerConfig:
             raise PlannerError(f"PlannerConfig.n_points={self.n_points} must be >= 5")
         if self.collision_slots < 1:
             raise PlannerError("PlannerConfig.collision_slots must be >= 1")
+        if self.sample_slots is not None and self.sample_slots < 5:
+            raise PlannerError(f"PlannerConfig.sample_slots={self.sample_slots} must be >= 5")
         if self.solver not in ("casadi", "slsqp"):
             raise PlannerError(f"PlannerConfig.solver={self.solver!r}: 'casadi' or 'slsqp'")
         for name in ("window_m", "commit_m"):
@@ -152,6 +165,13 @@ def formation_terms(
     (combine circle centre) and ``d`` (required distance); None skips collisions. Returns a
     dict of per-sample terms, each feasible when <= 0, plus ``dev_sq``.
     """
+    chain = _formation_jets(coeffs, samples, vehicles, offset)
+    return _terms(chain, samples, vehicles, min_progress, slots)
+
+
+def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> dict:
+    """dev^2 and the jets of the formation for ``coeffs``: cart (order 3), tractor (order 2),
+    the unit tangents of combine ``e_c``, cart ``e_t`` and tractor ``e_p`` (order 1)."""
     n1 = len(coeffs) // 2
     dx, dy = offset
     qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=3)
@@ -159,10 +179,17 @@ def formation_terms(
     dev_sq = qx[0] ** 2 + qy[0] ** 2
     qx[0] = qx[0] + dx
     qy[0] = qy[0] + dy
-    c = samples.combine
-    cart, e_c = F.cart_from_leader(c, qx, qy)  # order 3
+    cart, e_c = F.cart_from_leader(samples.combine, qx, qy)  # order 3
     tractor, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)  # order 2
     e_p = J.unit_tangent(tractor)  # order 1
+    return {"dev_sq": dev_sq, "cart": cart, "e_c": e_c, "tractor": tractor, "e_t": e_t, "e_p": e_p}
+
+
+def _terms(chain: dict, samples: WindowSamples, vehicles: VehicleSet, min_progress, slots):
+    """``formation_terms`` from ``_formation_jets``."""
+    dev_sq, cart, e_c = chain["dev_sq"], chain["cart"], chain["e_c"]
+    tractor, e_t, e_p = chain["tractor"], chain["e_t"], chain["e_p"]
+    c = samples.combine
     v = J.pderivative(tractor)
     speed_sq = v[0][0] ** 2 + v[1][0] ** 2
     cross = v[0][0] * v[1][1] - v[1][0] * v[0][1]
@@ -231,13 +258,12 @@ class Poses:
 
 def formation_poses(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> Poses:
     """Poses of the three vehicles for deviation ``coeffs`` (numpy)."""
-    n1 = len(coeffs) // 2
-    qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=2)
-    qy = J.polynomial(coeffs[n1:], samples.tau, samples.length, n=2)
-    qx[0] = qx[0] + offset[0]
-    qy[0] = qy[0] + offset[1]
-    cart, e_c = F.cart_from_leader(samples.combine, qx, qy)
-    tractor, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)
+    return _poses(_formation_jets(coeffs, samples, vehicles, offset), samples)
+
+
+def _poses(chain: dict, samples: WindowSamples) -> Poses:
+    """``formation_poses`` from ``_formation_jets``."""
+    cart, e_t, tractor = chain["cart"], chain["e_t"], chain["tractor"]
     return Poses(
         combine=np.stack([samples.combine[0][0], samples.combine[1][0]], axis=1),
         combine_heading=np.asarray(J.heading(samples.combine)),
@@ -270,8 +296,9 @@ def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[
         heading = poses.tractor_heading if name == "tractor" else poses.cart_heading
         mine = [c for n, c in movers if n == name]
         mc, mr = _world_circles(group, heading, mine)
-        dist = np.linalg.norm(mc[:, :, None, :] - cc[:, None, :, :], axis=-1)
-        gap = dist - mr[None, :, None] - cr[None, None, :] - margin
+        dx = mc[:, :, None, 0] - cc[:, None, :, 0]
+        dy = mc[:, :, None, 1] - cc[:, None, :, 1]
+        gap = np.sqrt(dx * dx + dy * dy) - (mr[:, None] + cr[None, :] + margin)
         gaps.append(gap.reshape(len(group), -1))
         pairs += [(name, a, b) for a in mine for b in combine]
     return np.concatenate(gaps, axis=1), pairs
@@ -315,6 +342,9 @@ class _Problem:
     fixed: np.ndarray  # (2, n_fixed) leading coefficients of a and b
     slots: dict
     x0: np.ndarray  # free coefficients, a then b
+    z0: float | None = None  # CasADi: start of the epigraph variable [m^2] (default R^2)
+    lam_g0: np.ndarray | None = None  # CasADi: (rows, n') multipliers of the first n' samples
+    lam_g: np.ndarray | None = None  # CasADi: (rows, n) multipliers of the solution (by solve)
 
 
 def _split(x_free, fixed, n_coeffs):
@@ -340,26 +370,40 @@ def _quiet_stdout():
             os.close(saved)
 
 
+SQP_TOL = 1e-8  # sqpmethod's primal and dual tolerance; also the screening threshold
+
+
 class CasadiSolver:
-    """Eq. 13 as a CasADi NLP, built once per (points, fixed coefficients) and reused."""
+    """Eq. 13 as a CasADi NLP over a number of sample slots, built once per (slots, fixed
+    coefficients) and reused. The sample positions tau are parameters, so one NLP serves any
+    subset of a window's samples up to its size; unused slots are rows without a bound."""
 
     def __init__(self, vehicles: VehicleSet, offset, config: PlannerConfig):
         self.vehicles, self.offset, self.config = vehicles, offset, config
-        self._solvers: dict[int, tuple] = {}
+        self._solvers: dict[tuple[int, int], object] = {}
+        self.last = None  # the CasADi Function of the last solve (for its stats())
 
-    def _build(self, n_fixed: int):
+    def _size(self, n: int) -> int:
+        """Sample slots of the NLP that solves a problem of ``n`` samples."""
+        k = self.config.sample_slots
+        if k is None or k >= self.config.n_points or n > k:
+            return n
+        return k // 2 if n <= k // 2 else k
+
+    def _build(self, n_fixed: int, n: int):
         import casadi as ca
 
         cfg = self.config
-        n, k, nc = cfg.n_points, cfg.collision_slots, cfg.n_coeffs
+        k, nc = cfg.collision_slots, cfg.n_coeffs
         nfree = nc - n_fixed
         x = ca.SX.sym("x", 2 * nfree + 1)
+        tau = ca.SX.sym("tau", n)
         jet = ca.SX.sym("jet", n, 10)
         fixed = ca.SX.sym("fixed", 2, max(n_fixed, 1))
         length = ca.SX.sym("L")
         slot = ca.SX.sym("slots", n, len(SLOT_KEYS) * k)
         combine = ([jet[:, i] for i in range(5)], [jet[:, 5 + i] for i in range(5)])
-        samples = WindowSamples(None, np.linspace(0.0, 1.0, n), length, combine)
+        samples = WindowSamples(None, tau, length, combine)
         slots = {key: slot[:, i * k : (i + 1) * k] for i, key in enumerate(SLOT_KEYS)}
         coeffs = _split(x, fixed[:, :n_fixed] if n_fixed else np.zeros((2, 0)), nc)
         terms = formation_terms(
@@ -367,7 +411,7 @@ class CasadiSolver:
         )
         z = x[-1]
         g = ca.vertcat(terms["dev_sq"] - z, _stack_terms(terms, lambda p: ca.vertcat(*p)))
-        p = ca.vertcat(ca.vec(jet), ca.vec(fixed), length, ca.vec(slot))
+        p = ca.vertcat(tau, ca.vec(jet), ca.vec(fixed), length, ca.vec(slot))
         opts = {
             "qpsol": "qpoases",
             "qpsol_options": {"printLevel": "none", "error_on_fail": False},
@@ -376,35 +420,46 @@ class CasadiSolver:
             "print_iteration": False,
             "print_status": False,
             "max_iter": cfg.max_iter,
+            "tol_pr": SQP_TOL,
+            "tol_du": SQP_TOL,
             "error_on_fail": False,
         }
-        solver = ca.nlpsol(
-            f"formation{n_fixed}", "sqpmethod", {"x": x, "p": p, "f": z, "g": g}, opts
+        return ca.nlpsol(
+            f"formation{n_fixed}_{n}", "sqpmethod", {"x": x, "p": p, "f": z, "g": g}, opts
         )
-        return solver, g.numel()
 
     def solve(self, prob: _Problem) -> tuple[np.ndarray, float, str]:
         """Free coefficients, objective (max dev^2) and solver status."""
-        n_fixed = prob.fixed.shape[1]
-        if n_fixed not in self._solvers:
+        n_fixed, n = prob.fixed.shape[1], len(prob.samples.tau)
+        size = self._size(n)
+        if (n_fixed, size) not in self._solvers:
             with _quiet_stdout():
-                self._solvers[n_fixed] = self._build(n_fixed)
-        solver, _ = self._solvers[n_fixed]
-        jet = np.column_stack(prob.samples.combine[0] + prob.samples.combine[1])
+                self._solvers[n_fixed, size] = self._build(n_fixed, size)
+        solver = self.last = self._solvers[n_fixed, size]
+        pad = np.minimum(np.arange(size), n - 1)  # unused slots repeat the last sample
+        jet = np.column_stack(prob.samples.combine[0] + prob.samples.combine[1])[pad]
         fixed = prob.fixed if n_fixed else np.zeros((2, 1))
-        slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])
+        slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
         p = np.concatenate(
             [
+                prob.samples.tau[pad],
                 jet.ravel(order="F"),
                 fixed.ravel(order="F"),
                 [prob.samples.length],
                 slot.ravel(order="F"),
             ]
         )
-        x0 = np.append(prob.x0, self.vehicles.deviation_radius**2)
+        rows = 1 + len(_G_ORDER) + self.config.collision_slots
+        ubg = np.tile(np.where(np.arange(size) < n, 0.0, np.inf), rows)
+        z0 = self.vehicles.deviation_radius**2 if prob.z0 is None else prob.z0
+        lam = np.zeros((rows, size))
+        if prob.lam_g0 is not None:  # collision rows start from 0: their pairs are re-picked
+            m = 1 + len(_G_ORDER)
+            lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
         with _quiet_stdout():
-            sol = solver(x0=x0, p=p, ubg=0.0, lbg=-np.inf)
+            sol = solver(x0=np.append(prob.x0, z0), p=p, ubg=ubg, lbg=-np.inf, lam_g0=lam.ravel())
         xs = np.asarray(sol["x"]).ravel()
+        prob.lam_g = np.asarray(sol["lam_g"]).reshape(rows, size)[:, :n]
         status = solver.stats()["return_status"]
         return xs[:-1], float(xs[-1]), status
 
@@ -491,11 +546,18 @@ def shift_polynomial(coeffs, start: float, ratio: float) -> np.ndarray:
     return out
 
 
-def _violations(coeffs, samples, vehicles, offset, cfg, times) -> list[Violation]:
-    """Every constraint of eq. 13, all circle pairs, checked at every sample."""
-    t = formation_terms(coeffs, samples, vehicles, offset, cfg.min_progress)
-    poses = formation_poses(coeffs, samples, vehicles, offset)
-    gaps, _ = pair_gaps(poses, vehicles, vehicles.clearance_margin)
+def _evaluate(coeffs, samples, vehicles, offset, cfg) -> tuple[dict, np.ndarray, list]:
+    """Terms of eq. 13 (no slots) and every circle pair's clearance (N, P) [m] at every
+    sample, for numeric ``coeffs``; and the pair list."""
+    chain = _formation_jets(coeffs, samples, vehicles, offset)
+    gaps, pairs = pair_gaps(_poses(chain, samples), vehicles)
+    return _terms(chain, samples, vehicles, cfg.min_progress, None), gaps, pairs
+
+
+def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
+    """Every constraint of eq. 13, all circle pairs, checked at every sample, from the
+    output of ``_evaluate``."""
+    gaps = gaps - vehicles.clearance_margin
     steer = np.arctan(
         np.maximum(t["steer_hi"], t["steer_lo"]) + math.tan(vehicles.tractor.max_steer)
     )
@@ -694,21 +756,92 @@ def plan_formation(
 
 
 def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, rounds: int = 4):
-    """Solve one window, adding violated circle pairs to the slots until none is left."""
+    """Solve one window by constraint generation until every sample and circle pair holds.
+
+    Violated circle pairs are added to the slots. With ``config.sample_slots`` (CasADi), the
+    NLP first holds a screened subset of the samples and grows by the samples where the
+    solution violates a constraint or exceeds the objective, warm-started; a subset that
+    outgrows the slots, or a failed solve on it, falls back to every sample.
+    """
     nc = config.n_coeffs
-    gaps_nominal, pairs = pair_gaps(
-        formation_poses(_split(x0, fixed, nc), samples, vehicles, offset), vehicles
-    )
-    gaps = gaps_nominal
-    x = x0
-    for _ in range(rounds):
-        slots = slots_from_gaps(gaps, pairs, config.collision_slots, vehicles.clearance_margin)
-        x, objective, status = solver.solve(_Problem(samples, fixed, slots, x))
+    terms, gaps, pairs = _evaluate(_split(x0, fixed, nc), samples, vehicles, offset, config)
+    worst = gaps  # smallest clearance of each pair over the iterates: picks the slots
+    k = config.sample_slots if config.solver == "casadi" else None
+    subset = None
+    if k is not None and k < config.n_points:
+        subset = _seed_samples(_excess(terms, 0.0, gaps, vehicles))
+        subset = subset if len(subset) <= k else None
+    x, z, lam, pair_rounds, screen_rounds = x0, None, None, 0, 0
+    while True:
+        rows = slice(None) if subset is None else subset
+        slots = slots_from_gaps(
+            worst[rows], pairs, config.collision_slots, vehicles.clearance_margin
+        )
+        part = samples if subset is None else _subsample(samples, subset)
+        prob = _Problem(part, fixed, slots, x, z, lam)
+        x, objective, status = solver.solve(prob)
         coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
-        bad = _violations(coeffs, samples, vehicles, offset, config, times)
-        if not any(v.constraint == "collision" for v in bad):
+        terms, gaps, _ = _evaluate(coeffs, samples, vehicles, offset, config)
+        worst = np.minimum(worst, gaps)
+        if subset is not None:
+            z, lam = objective, prob.lam_g
+            missed = _peaks(_excess(terms, objective, gaps, vehicles), subset)
+            if len(subset) + len(missed) > k:  # keep the samples with an active row
+                keep = np.flatnonzero(np.abs(lam).max(axis=0) > 0.0)
+                subset, lam = subset[keep], lam[:, keep]
+            screen_rounds += 1
+            if (
+                status != "Solve_Succeeded"
+                or len(subset) + len(missed) > k
+                or (missed.size and screen_rounds >= SCREEN_ROUNDS)
+            ):
+                subset, x, z, lam, pair_rounds = None, x0, None, None, 0
+                continue
+            if missed.size:
+                subset = np.concatenate([subset, missed])
+                continue
+        collided = (vehicles.clearance_margin - gaps.min(axis=1) > config.tol).any()
+        if not collided or pair_rounds >= rounds - 1:
             break
-        sol_gaps, _ = pair_gaps(formation_poses(coeffs, samples, vehicles, offset), vehicles)
-        gaps = np.minimum(gaps, sol_gaps)
+        pair_rounds += 1
+    bad = _violations(terms, gaps, samples, vehicles, config, times)
     window = Window(samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0)
     return window, bad
+
+
+SCREEN_SPREAD = 8  # samples spread evenly over the window in the first screened subset
+SCREEN_ROUNDS = 12  # screened solves before a window falls back to every sample
+
+
+def _excess(terms: dict, z: float, gaps: np.ndarray, vehicles: VehicleSet) -> np.ndarray:
+    """Each constraint of eq. 13 at every sample, (N, 8), > 0 when violated: dev^2 - z [m^2],
+    the terms of ``formation_terms`` and the clearance shortfall over all pairs [m]."""
+    cols = [terms["dev_sq"] - z] + [terms[key] for key in _G_ORDER]
+    return np.column_stack([*cols, vehicles.clearance_margin - gaps.min(axis=1)])
+
+
+def _peaks(excess: np.ndarray, subset: np.ndarray) -> np.ndarray:
+    """Samples outside ``subset`` where a column of ``excess`` has a local maximum above
+    ``SQP_TOL``, each with its larger neighbour (the continuous maximum lies between)."""
+    e = excess.copy()
+    e[subset] = -np.inf
+    pad = np.full((1, e.shape[1]), -np.inf)
+    prev, nxt = np.vstack([pad, e[:-1]]), np.vstack([e[1:], pad])
+    rows, cols = np.nonzero((e > SQP_TOL) & (e >= prev) & (e >= nxt))
+    n = len(excess)
+    left, right = np.maximum(rows - 1, 0), np.minimum(rows + 1, n - 1)
+    side = np.where(excess[left, cols] >= excess[right, cols], left, right)
+    return np.setdiff1d(np.concatenate([rows, side]), subset)
+
+
+def _seed_samples(excess: np.ndarray) -> np.ndarray:
+    """First screened subset: ``SCREEN_SPREAD`` samples spread over the window and the
+    largest sample of each column of ``excess`` (at the start)."""
+    spread = np.round(np.linspace(0, len(excess) - 1, SCREEN_SPREAD)).astype(int)
+    return np.unique(np.concatenate([spread, np.argmax(excess, axis=0)]))
+
+
+def _subsample(samples: WindowSamples, idx: np.ndarray) -> WindowSamples:
+    """The samples ``idx`` of a window."""
+    combine = tuple([a[idx] for a in axis] for axis in samples.combine)
+    return WindowSamples(samples.sigma[idx], samples.tau[idx], samples.length, combine)

@@ -183,9 +183,10 @@ def from_stack(stack) -> PlanarJet:
 def polynomial(coeffs, tau, scale_: float = 1.0, n: int = 4) -> Jet:
     """Jet of sum_k coeffs[k] tau^k with respect to s = tau * scale_ (tau' = 1/scale_).
 
-    ``coeffs`` may be floats or CasADi symbols; ``tau`` a numpy array.
+    ``coeffs`` may be floats or CasADi symbols; ``tau`` a numpy array or a CasADi column.
     """
-    tau = np.asarray(tau, dtype=float)
+    if not is_symbolic(tau):
+        tau = np.asarray(tau, dtype=float)
     out: Jet = []
     for d in range(n + 1):
         acc = 0.0 * tau
