@@ -79,11 +79,11 @@ class PlannerConfig:
         collision_slots: closest circle pairs constrained per sample (more are added when
             a solution violates a pair).
         solver: ``"casadi"`` or ``"slsqp"``.
-        sample_slots: CasADi only: samples the NLP holds (it is built for half and for all
-            of them); a window's ``n_points`` are screened into them by constraint
-            generation (solve, check every sample, add the violated ones, re-solve warm), and
-            a window that needs more solves every sample. None solves every sample, as SLSQP
-            (the reference) always does.
+        sample_slots: CasADi only: most samples the NLP holds (built for counts in steps
+            of 8 up to this, as needed); a window's ``n_points`` are screened into them by
+            constraint generation (solve, check every sample, add the violated ones,
+            re-solve warm), and a window that needs more solves every sample. None solves
+            every sample, as SLSQP (the reference) always does.
         min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
         max_iter: SQP iteration limit.
         tol: feasibility tolerance of the final check, in constraint units.
@@ -371,6 +371,7 @@ def _quiet_stdout():
 
 
 SQP_TOL = 1e-8  # sqpmethod's primal and dual tolerance; also the screening threshold
+SIZE_STEP = 8  # screened NLPs are built for sample counts in steps of this
 
 
 class CasadiSolver:
@@ -384,11 +385,12 @@ class CasadiSolver:
         self.last = None  # the CasADi Function of the last solve (for its stats())
 
     def _size(self, n: int) -> int:
-        """Sample slots of the NLP that solves a problem of ``n`` samples."""
+        """Sample slots of the NLP that solves a problem of ``n`` samples: ``n`` rounded up
+        to a multiple of ``SIZE_STEP`` within ``sample_slots``, else ``n``."""
         k = self.config.sample_slots
         if k is None or k >= self.config.n_points or n > k:
             return n
-        return k // 2 if n <= k // 2 else k
+        return min(-(-n // SIZE_STEP) * SIZE_STEP, k)
 
     def _build(self, n_fixed: int, n: int):
         import casadi as ca
