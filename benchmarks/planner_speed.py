@@ -10,11 +10,15 @@ formation collides with the header, so the optimiser has work to do) for
 
 each with one solver per (problem, solver kind) built once and reused. A timed solve is one
 call of the planner's window solve (``formation._solve_window``: slot selection, the NLP,
-the full-constraint check, extra rounds when a circle pair was missed), from the same zero
-start every time, windows taken in turn (repeat-major). The first CasADi call (first window)
-builds the NLP and is not timed: ``build_s`` = that call minus the steady median on the same
-window. Medians pool every timed solve over windows and repeats. ``objective_gap`` is the
-largest over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max dev^2.
+the full-constraint check, extra rounds when samples or a circle pair were missed), from the
+same zero start every time, windows taken in turn (repeat-major). CasADi solves a screened
+subset of the samples (``PlannerConfig.sample_slots``): ``casadi_rounds_mean`` is its NLP
+solves per window solve, ``casadi_samples_max`` the most samples in one NLP and
+``casadi_fallbacks`` the window solves that ended on every sample; SLSQP solves every sample.
+The first CasADi call (first window) builds the NLP and is not timed: ``build_s`` = that call
+minus the steady median on the same window (a fallback builds the full NLP when timed).
+Medians pool every timed solve over windows and repeats. ``objective_gap`` is the largest
+over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max dev^2.
 
 Targets: the CasADi median <= 10 ms at 100 points, and >= 50x faster than SLSQP at an equal
 optimum (the paper: 0.9 s with CFSQP for 8 parameters and 100 points). The human-readable
@@ -87,6 +91,8 @@ class Run:
     nlp: dict[int, list[float]] = field(default_factory=dict)  # solver.solve calls only [s]
     objective: dict[int, list[float]] = field(default_factory=dict)
     rounds: list[int] = field(default_factory=list)  # NLP solves per window solve
+    samples: list[int] = field(default_factory=list)  # samples in each NLP call
+    fallbacks: int = 0  # window solves that solved every sample after screening
     statuses: set[str] = field(default_factory=set)
     violations: int = 0
     first_s: float = float("nan")  # construction + first solve of the first window
@@ -111,7 +117,7 @@ class _Timed:
 
     def __init__(self, inner):
         self.inner = inner
-        self.calls: list[tuple[float, float, dict | None]] = []
+        self.calls: list[tuple[float, float, dict | None, int]] = []
 
     def solve(self, prob):
         tic, cpu = time.perf_counter(), time.process_time()
@@ -120,7 +126,7 @@ class _Timed:
         stats = None
         if isinstance(self.inner, FM.CasadiSolver):
             stats = casadi_stats(self.inner)
-        self.calls.append((wall, cpu, stats))
+        self.calls.append((wall, cpu, stats, len(prob.samples.tau)))
         return out
 
 
@@ -215,6 +221,8 @@ def measure(
             run.nlp.setdefault(i, []).append(sum(c[0] for c in calls))
             run.objective.setdefault(i, []).append(float(win.objective))
             run.rounds.append(len(calls))
+            run.samples += [c[3] for c in calls]
+            run.fallbacks += calls[0][3] < cfg.n_points == calls[-1][3]
             run.statuses.add(str(win.status))
             run.violations += len(bad)
             run.nlp_calls += [(c[0], c[1]) for c in calls]
@@ -305,6 +313,9 @@ def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
         row[f"{kind}_nlp_median_s"] = run.median("nlp", common)
         row[f"{kind}_solves"] = len(run.pooled("wall", common))
         row[f"{kind}_rounds_max"] = max(run.rounds) if run.rounds else 0
+        row[f"{kind}_rounds_mean"] = statistics.mean(run.rounds) if run.rounds else 0.0
+        row[f"{kind}_samples_max"] = max(run.samples) if run.samples else 0
+        row[f"{kind}_fallbacks"] = run.fallbacks
         row[f"{kind}_feasible"] = run.feasible
         row[f"{kind}_objectives"] = [statistics.median(run.objective[i]) for i in common]
     row["nominal_min_gap_m"] = [windows[i].nominal_gap_m for i in common]
@@ -334,7 +345,8 @@ def print_table(rows: list[dict]) -> None:
     head = (
         f"{'n_params':>8} {'n_points':>8} {'casadi_median_s':>16} {'slsqp_median_s':>15} "
         f"{'ratio':>7} {'objective_gap':>13} {'build_s':>9} {'casadi_cpu':>11} "
-        f"{'casadi_nlp':>11} {'solves c/s':>10} {'feasible':>9}"
+        f"{'casadi_nlp':>11} {'solves c/s':>10} {'feasible':>9} {'rounds':>6} {'samples':>7} "
+        f"{'fallbacks':>9}"
     )
     print(head)
     print("-" * len(head))
@@ -350,7 +362,9 @@ def print_table(rows: list[dict]) -> None:
             f"{_fmt_s(r['slsqp_median_s']):>15} {ratio:>7} {gap:>13} "
             f"{_fmt_s(r['build_s']):>9} {_fmt_s(r.get('casadi_cpu_median_s', np.nan)):>11} "
             f"{_fmt_s(r.get('casadi_nlp_median_s', np.nan)):>11} "
-            f"{r.get('casadi_solves', 0):>4}/{r.get('slsqp_solves', 0):<5} {feas:>9}"
+            f"{r.get('casadi_solves', 0):>4}/{r.get('slsqp_solves', 0):<5} {feas:>9} "
+            f"{r.get('casadi_rounds_mean', 0.0):>6.1f} {r.get('casadi_samples_max', 0):>7} "
+            f"{r.get('casadi_fallbacks', 0):>9}"
         )
 
 
