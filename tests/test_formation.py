@@ -114,6 +114,9 @@ def test_infeasible_plan_says_which_constraint_fails_where(window):
     v = plan.violations[0]
     assert window.t_start <= v.time_s <= window.t_end
     assert math.isfinite(v.value) and str(v).startswith(v.constraint)
+    status = plan.windows[-1].status  # the SQP fails: the values are its last iterate's
+    assert status != "Solve_Succeeded" and v.solver_status == status
+    assert f"(solver: {status}, last iterate)" in str(v)
 
 
 def test_shift_polynomial_is_exact():

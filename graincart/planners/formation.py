@@ -509,18 +509,21 @@ SOLVERS = {"casadi": CasadiSolver, "slsqp": SlsqpSolver}
 
 @dataclass(frozen=True)
 class Violation:
-    """One failed constraint: which, where (time [s], sigma [m]), the value and the bound."""
+    """One failed constraint: which, where (time [s], sigma [m]), the value and the bound;
+    ``solver_status`` when the solve failed (the values are then its last iterate's)."""
 
     constraint: str
     time_s: float
     sigma_m: float
     value: float
     bound: float
+    solver_status: str | None = None
 
     def __str__(self) -> str:
+        failed = f" (solver: {self.solver_status}, last iterate)" if self.solver_status else ""
         return (
             f"{self.constraint} at t={self.time_s:.2f} s (sigma={self.sigma_m:.1f} m): "
-            f"{self.value:.4g} vs bound {self.bound:.4g}"
+            f"{self.value:.4g} vs bound {self.bound:.4g}{failed}"
         )
 
 
@@ -807,6 +810,8 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
             break
         pair_rounds += 1
     bad = _violations(terms, gaps, samples, vehicles, config, times)
+    if status != "Solve_Succeeded":
+        bad = [replace(v, solver_status=status) for v in bad]
     window = Window(samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0)
     return window, bad
 
