@@ -31,8 +31,8 @@ the window-level work around it. Wall times on a loaded machine are noisy (CasAD
 
 Usage::
 
-    .venv/bin/python benchmarks/planner_speed.py          # ~1.7 min on 2 idle cores (~1 min builds)
-    .venv/bin/python benchmarks/planner_speed.py --quick  # ~50 s: 1000 points on 1 window, 1 solve
+    .venv/bin/python benchmarks/planner_speed.py          # ~30 s on 2 busy cores (~5 s builds)
+    .venv/bin/python benchmarks/planner_speed.py --quick  # ~20 s: 1000 points on 1 window, 1 solve
     .venv/bin/python benchmarks/planner_speed.py --repeats 10 --slsqp-repeats 2 --json
     .venv/bin/python benchmarks/planner_speed.py --points 100 --params 8
 """
