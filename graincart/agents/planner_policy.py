@@ -78,8 +78,8 @@ class FlatnessPlannerPolicy:
             lines = "; ".join(str(v) for v in self.plan.violations[:5])
             raise PlannerPolicyError(
                 f"no feasible formation plan for this scenario: window {last.sigma0:.0f}-"
-                f"{last.sigma1:.0f} m along the path (solver: {last.status}, continuity kept: "
-                f"{last.continuity}): {lines}"
+                f"{last.sigma1:.0f} m along the path (continuity kept: {last.continuity}): "
+                f"{lines}"
             )
         t = np.arange(traj.t_start, traj.t_end, reference_dt)
         t = np.append(t, traj.t_end)

@@ -360,10 +360,13 @@ def plot_evaluations(run_dir: str | os.PathLike) -> Path | None:
         (ax_length, lengths, "evaluation episode length [steps]"),
     ):
         ax.plot(steps, values.mean(axis=1), marker="o")
+        best = int(np.argmax(returns.mean(axis=1)))
+        ax.plot(steps[best], values[best].mean(), "r*", markersize=14, label="best/ (saved)")
         ax.set_xlabel("env steps")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     env = ", ".join(f"{k}={v}" for k, v in RunSpec.read(run_dir).config.eval_env.items())
+    ax_return.legend(loc="lower right")
     fig.suptitle(f"{run_dir.name}: periodic deterministic evaluation on {env}")
     path = run_dir / "evaluations.png"
     fig.savefig(path, dpi=100)

@@ -1,13 +1,21 @@
 algo: ppo
 seed: 0
-total_timesteps: 1000000
+total_timesteps: 2000000
 GrainCart-v0:
-  n_timesteps: 1000000
+  n_timesteps: 2000000
   n_envs: 2
   train_envs:
   - trajectory: straight
   - trajectory: headland-turn
   - trajectory: finishing-pass
+  - trajectory: speed-changes
+  - trajectory: s-curve
+  - trajectory: finishing-pass
+    actuation_delay: 0.3
+  - trajectory: finishing-pass
+    gnss_noise: 0.1
+  - preset: lab
+    trajectory: finishing-pass
   env_kwargs: {}
   normalize: true
   policy: MlpPolicy
