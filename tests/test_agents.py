@@ -207,10 +207,10 @@ class _Interrupt:
         return [*self.original(*args, **kwargs), Stop()]
 
 
-def test_interrupt_then_resume_keeps_steps_and_normaliser(tmp_path, monkeypatch):
+def test_interrupt_then_resume_keeps_steps_normaliser_and_evaluations(tmp_path, monkeypatch):
     import pickle
 
-    config = tiny(checkpoint_freq=0, eval_freq=0)
+    config = tiny(checkpoint_freq=0, eval_freq=64)
     run_dir = tmp_path / "run"
     monkeypatch.setattr(train_module, "_callbacks", _Interrupt(at=100))
     with pytest.raises(KeyboardInterrupt):
@@ -232,6 +232,9 @@ def test_interrupt_then_resume_keeps_steps_and_normaliser(tmp_path, monkeypatch)
     with (run_dir / "vecnormalize.pkl").open("rb") as handle:
         count_final = pickle.load(handle).obs_rms.count
     assert count_final >= count_at_interrupt + (256 - 100)
+    evaluated = np.load(run_dir / "eval" / "evaluations.npz")["timesteps"].tolist()
+    assert evaluated[0] == 64  # made before the interrupt at step 100, kept by the resume
+    assert len(evaluated) >= 3 and all(t > 100 for t in evaluated[1:])
     with pytest.raises(TrainingError, match="already trained"):
         train(None, None, run_dir, resume=True, progress=False)
 

@@ -144,8 +144,11 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return found[-1] if found else None
 
 
-def _callbacks(config: TrainConfig, algo: str, seed: int, run_dir: Path, target: int, progress):
-    """Progress bar, checkpoints and periodic evaluation for ``model.learn``."""
+def _callbacks(
+    config: TrainConfig, algo: str, seed: int, run_dir: Path, target: int, progress, start: int
+):
+    """Progress bar, checkpoints and periodic evaluation for ``model.learn`` (a run resumed
+    at step ``start`` keeps its earlier evaluations and best score)."""
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     n_envs = config.n_envs
@@ -197,18 +200,33 @@ def _callbacks(config: TrainConfig, algo: str, seed: int, run_dir: Path, target:
             from stable_baselines3.common.vec_env import VecNormalize
 
             eval_env = VecNormalize(eval_env, training=False, norm_reward=False)
-        callbacks.append(
-            EvalCallback(
-                eval_env,
-                callback_on_new_best=SaveBest(),
-                n_eval_episodes=config.eval_episodes,
-                eval_freq=max(config.eval_freq // n_envs, 1),
-                log_path=str(run_dir / "eval"),
-                deterministic=True,
-                verbose=0,
-            )
+        evaluation = EvalCallback(
+            eval_env,
+            callback_on_new_best=SaveBest(),
+            n_eval_episodes=config.eval_episodes,
+            eval_freq=max(config.eval_freq // n_envs, 1),
+            log_path=str(run_dir / "eval"),
+            deterministic=True,
+            verbose=0,
         )
+        _restore_evaluations(evaluation, run_dir / "eval" / "evaluations.npz", start)
+        callbacks.append(evaluation)
     return callbacks
+
+
+def _restore_evaluations(evaluation, path: Path, start: int) -> None:
+    """Put the evaluations made up to step ``start`` back into ``evaluation``."""
+    import numpy as np
+
+    if start == 0 or not path.is_file():
+        return
+    data = np.load(path)
+    keep = data["timesteps"] <= start
+    evaluation.evaluations_timesteps = data["timesteps"][keep].tolist()
+    evaluation.evaluations_results = data["results"][keep].tolist()
+    evaluation.evaluations_length = data["ep_lengths"][keep].tolist()
+    if keep.any():
+        evaluation.best_mean_reward = float(data["results"][keep].mean(axis=1).max())
 
 
 @contextlib.contextmanager
@@ -319,7 +337,7 @@ def train(
         raise TrainingError(f"{run_dir}: already trained {model.num_timesteps} of {total} steps")
 
     # 4. Learn, saving a checkpoint if interrupted.
-    callbacks = _callbacks(config, algo, seed, run_dir, total, progress)
+    callbacks = _callbacks(config, algo, seed, run_dir, total, progress, model.num_timesteps)
     try:
         with _sigterm_as_interrupt():
             model.learn(

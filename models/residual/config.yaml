@@ -1,6 +1,6 @@
 algo: residual
 seed: 0
-total_timesteps: 500000
+total_timesteps: 1000000
 GrainCart-v0:
   n_timesteps: 500000
   n_envs: 2
