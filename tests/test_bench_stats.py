@@ -10,6 +10,7 @@ from graincart.bench.stats import (
     iqm,
     normalized_score,
     stratified_bootstrap_iqm,
+    stratified_bootstrap_mean,
 )
 
 
@@ -134,3 +135,18 @@ def test_stratified_bootstrap_iqm_rejects_empty_input_naming_the_scenario():
         stratified_bootstrap_iqm({})
     with pytest.raises(StatsError, match="'b'"):
         stratified_bootstrap_iqm({"a": [1.0], "b": []})
+
+
+def test_stratified_bootstrap_mean_is_the_pooled_mean_and_sees_the_worst_quarter():
+    scores = {
+        "a": [1.0, 1.0, 1.0],
+        "b": [1.0, 1.0, 1.0],
+        "c": [1.0, 1.0, 1.0],
+        "d": [0.0, 0.0, 0.0],
+    }
+    mean, low, high = stratified_bootstrap_mean(scores, n_boot=500)
+    assert mean == pytest.approx(0.75) and low == high == pytest.approx(0.75)
+    assert stratified_bootstrap_iqm(scores, n_boot=500)[0] == pytest.approx(1.0)
+    noisy = {"a": [0.0, 1.0, 2.0, 3.0], "b": [10.0, 11.0]}
+    mean, low, high = stratified_bootstrap_mean(noisy, n_boot=2000, seed=1)
+    assert mean == pytest.approx(27.0 / 6.0) and low < mean < high

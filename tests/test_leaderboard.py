@@ -15,7 +15,12 @@ from graincart.bench.leaderboard import (
 )
 from graincart.bench.metrics import METRICS
 from graincart.bench.results import ResultsError, build_result
-from graincart.bench.stats import bootstrap_ci, normalized_score, stratified_bootstrap_iqm
+from graincart.bench.stats import (
+    bootstrap_ci,
+    normalized_score,
+    stratified_bootstrap_iqm,
+    stratified_bootstrap_mean,
+)
 
 POLICIES = {"planner": "planner", "ppo": "ppo", "residual": "residual"}
 SCENARIOS = ("headland_turn", "straight", "curve")
@@ -158,6 +163,8 @@ def test_aggregate_equals_stratified_iqm_of_normalised_scores(results, leaderboa
             ]
         expected = stratified_bootstrap_iqm(scores, n_boot=N_BOOT)
         assert rows[f"`{policy}`"]["IQM [95% CI]"] == _interval(expected, 3)
+        mean = stratified_bootstrap_mean(scores, n_boot=N_BOOT)
+        assert rows[f"`{policy}`"]["Mean [95% CI]"] == _interval(mean, 3)
     assert rows["`residual`"]["Seeds"] == "15"
 
 

@@ -27,6 +27,7 @@ from graincart.bench.stats import (
     iqm,
     normalized_score,
     stratified_bootstrap_iqm,
+    stratified_bootstrap_mean,
 )
 
 __all__ = [
@@ -45,6 +46,7 @@ __all__ = [
     "read_results",
     "render_leaderboard",
     "stratified_bootstrap_iqm",
+    "stratified_bootstrap_mean",
     "validate_result",
     "write_result",
 ]

@@ -30,6 +30,7 @@ from graincart.bench.stats import (
     bootstrap_ci,
     normalized_score,
     stratified_bootstrap_iqm,
+    stratified_bootstrap_mean,
 )
 
 MAIN_METRICS = (
@@ -177,11 +178,13 @@ def _seed_interval(entry: _Entry, metric: str) -> Interval | None:
 
 @dataclass(frozen=True)
 class _Aggregate:
-    """One policy's aggregate: IQM of the normalised score with CI, over its scenarios' seeds."""
+    """One policy's aggregate over its scenarios' seeds: IQM (and mean) of the normalised
+    score, each with its stratified-bootstrap CI."""
 
     interval: Interval
     n_scenarios: int
     n_seeds: int
+    mean: Interval
 
 
 def _aggregate(
@@ -209,13 +212,13 @@ def _aggregate(
                 raise LeaderboardError(f"scenario {scenario!r}, {metric}: {error}") from error
             if normalised:
                 scores.setdefault(policy, {})[scenario] = np.asarray(normalised)
+    boot = {"n_boot": N_BOOT, "confidence": CONFIDENCE, "seed": BOOTSTRAP_SEED}
     return {
         policy: _Aggregate(
-            stratified_bootstrap_iqm(
-                scores[policy], n_boot=N_BOOT, confidence=CONFIDENCE, seed=BOOTSTRAP_SEED
-            ),
+            stratified_bootstrap_iqm(scores[policy], **boot),
             len(scores[policy]),
             sum(values.size for values in scores[policy].values()),
+            stratified_bootstrap_mean(scores[policy], **boot),
         )
         if policy in scores
         else None
@@ -289,12 +292,13 @@ def _aggregate_lines(
     rows = []
     for policy, result in aggregate.items():
         cells = (
-            ["0", "0", "n/a"]
+            ["0", "0", "n/a", "n/a"]
             if result is None
             else [
                 str(result.n_scenarios),
                 str(result.n_seeds),
                 _format_interval(result.interval, SCORE_DECIMALS),
+                _format_interval(result.mean, SCORE_DECIMALS),
             ]
         )
         rows.append([_code(policy), board.kinds[policy], *cells])
@@ -320,12 +324,21 @@ def _aggregate_lines(
         "when higher is better, 1 - (value - baseline) / |baseline| when lower is better, "
         f"baseline = {_code(baseline)}'s mean over seeds, so 1 = {_code(baseline)} and more is "
         f"better. {CONFIDENCE:.0%} CI from a stratified bootstrap (seeds resampled within each "
-        "scenario; Agarwal et al. 2021, rliable). A policy's aggregate covers the scenarios "
-        "where it has a score (Scenarios column).",
+        "scenario; Agarwal et al. 2021, rliable). The IQM drops the best and worst quarter "
+        "of the runs; the mean, with the same bootstrap, counts them (a policy failing on a "
+        "few scenarios shows there). A policy's aggregate covers the scenarios where it has "
+        "a score (Scenarios column).",
         "",
         *_table(
-            ["Policy", "Kind", "Scenarios", "Seeds", f"IQM [{CONFIDENCE:.0%} CI]"],
-            ["---", "---", "---:", "---:", "---:"],
+            [
+                "Policy",
+                "Kind",
+                "Scenarios",
+                "Seeds",
+                f"IQM [{CONFIDENCE:.0%} CI]",
+                f"Mean [{CONFIDENCE:.0%} CI]",
+            ],
+            ["---", "---", "---:", "---:", "---:", "---:"],
             rows,
         ),
         "",

@@ -106,6 +106,28 @@ def stratified_bootstrap_iqm(
     each scenario's number of runs) and takes the IQM of the pooled runs, as rliable does.
     Scenarios are visited in sorted order, so the result does not depend on the dict's order.
     """
+    return _stratified_bootstrap(
+        scores_by_scenario,
+        lambda x, axis: trim_mean(x, IQM_CUT, axis=axis),
+        n_boot,
+        confidence,
+        seed,
+    )
+
+
+def stratified_bootstrap_mean(
+    scores_by_scenario: Mapping[str, ArrayLike],
+    *,
+    n_boot: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """As :func:`stratified_bootstrap_iqm` with the mean: unlike the IQM it counts the worst
+    quarter of the runs, so it shows a policy that fails on a few scenarios."""
+    return _stratified_bootstrap(scores_by_scenario, np.mean, n_boot, confidence, seed)
+
+
+def _stratified_bootstrap(scores_by_scenario, statistic, n_boot, confidence, seed):
     if not scores_by_scenario:
         raise StatsError("scores_by_scenario is empty: need at least one scenario")
     _check_bootstrap_args(n_boot, confidence)
@@ -118,5 +140,5 @@ def stratified_bootstrap_iqm(
         [sample[rng.integers(0, sample.size, size=(n_boot, sample.size))] for sample in samples],
         axis=1,
     )
-    replicate_iqms = trim_mean(replicates, IQM_CUT, axis=1)
-    return (iqm(np.concatenate(samples)), *_percentile_interval(replicate_iqms, confidence))
+    point = float(statistic(np.concatenate(samples), axis=0))
+    return (point, *_percentile_interval(statistic(replicates, axis=1), confidence))
