@@ -1033,8 +1033,7 @@ def cmd_leaderboard(args) -> int:
     """``graincart leaderboard``: LEADERBOARD.md and charts from results files."""
     from graincart.bench import read_results, render_leaderboard
 
-    results = [result for source in args.results for result in read_results(source)]
-    path = render_leaderboard(results, args.out, baseline_policy=args.baseline)
+    path = render_leaderboard(read_results(args.results), args.out, baseline_policy=args.baseline)
     print(f"leaderboard -> {path}")
     return 0
 

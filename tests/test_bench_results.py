@@ -326,3 +326,14 @@ def test_read_results_reads_a_tree_in_path_order_or_given_files(tmp_path):
     from_dir = read_results(tmp_path)
     assert [(r["policy"]["name"], r["seed"]) for r in from_dir] == [("planner", 0), ("ppo", 1)]
     assert read_results([second, first]) == from_dir[::-1]
+
+
+def test_read_results_takes_several_folders_and_finds_duplicates_across_them(tmp_path):
+    for folder, seeds in (("a", (0, 1)), ("b", (2,))):
+        for seed in seeds:
+            write_result(tmp_path / folder / f"run{seed}.json", _result(seed=seed))
+    results = read_results([tmp_path / "a", tmp_path / "b"])
+    assert sorted(r["seed"] for r in results) == [0, 1, 2]
+    write_result(tmp_path / "b" / "again.json", _result(seed=0))
+    with pytest.raises(ResultsError, match="again.json"):
+        read_results([tmp_path / "a", tmp_path / "b"])

@@ -149,18 +149,24 @@ def test_partly_undefined_metric_shows_the_seed_count(results, leaderboard):
     assert cell == f"{_interval(expected, 1)} (4/5)"
 
 
+def _normalised_scores(results, policy, metric, higher_is_better):
+    """{scenario: policy's per-seed scores of ``metric`` normalised to the planner's mean}."""
+    scores = {}
+    for scenario in SCENARIOS:
+        baseline = _seed_values(results, scenario, "planner", metric).mean()
+        scores[scenario] = [
+            normalized_score(value, baseline, higher_is_better=higher_is_better)
+            for value in _seed_values(results, scenario, policy, metric)
+        ]
+    return scores
+
+
 def test_aggregate_equals_stratified_iqm_of_normalised_scores(results, leaderboard):
     _, markdown = leaderboard
     rows = _table(_section(markdown, "Aggregate"))
     assert list(rows) == ["`planner`", "`ppo`", "`residual`"]
     for policy in POLICIES:
-        scores = {}
-        for scenario in SCENARIOS:
-            baseline = _seed_values(results, scenario, "planner", SCORE_METRIC).mean()
-            scores[scenario] = [
-                normalized_score(value, baseline, higher_is_better=True)
-                for value in _seed_values(results, scenario, policy, SCORE_METRIC)
-            ]
+        scores = _normalised_scores(results, policy, SCORE_METRIC, higher_is_better=True)
         expected = stratified_bootstrap_iqm(scores, n_boot=N_BOOT)
         assert rows[f"`{policy}`"]["IQM [95% CI]"] == _interval(expected, 3)
         mean = stratified_bootstrap_mean(scores, n_boot=N_BOOT)
@@ -199,13 +205,7 @@ def test_accuracy_aggregate_is_the_iqm_of_lower_is_better_scores(results, leader
     _, markdown = leaderboard
     rows = _table(_section(markdown, f"Aggregate: {ACCURACY_METRIC}"))
     for policy in POLICIES:
-        scores = {}
-        for scenario in SCENARIOS:
-            baseline = _seed_values(results, scenario, "planner", ACCURACY_METRIC).mean()
-            scores[scenario] = [
-                normalized_score(value, baseline, higher_is_better=False)
-                for value in _seed_values(results, scenario, policy, ACCURACY_METRIC)
-            ]
+        scores = _normalised_scores(results, policy, ACCURACY_METRIC, higher_is_better=False)
         expected = stratified_bootstrap_iqm(scores, n_boot=N_BOOT)
         assert rows[f"`{policy}`"]["IQM [95% CI]"] == _interval(expected, 3)
 

@@ -84,8 +84,7 @@ class RunSpec:
 
 def make_env(config: TrainConfig, algo: str, env_kwargs: list[dict[str, Any]]):
     """A factory for one training env: the mixture of ``env_kwargs`` (residual-wrapped for
-    ``algo="residual"``) inside a ``Monitor``."""
-    from stable_baselines3.common.monitor import Monitor
+    ``algo="residual"``)."""
 
     def build(kwargs: dict[str, Any]) -> gym.Env:
         env = gym.make(ENV_ID, **{**kwargs, **config.env_kwargs})
@@ -94,22 +93,27 @@ def make_env(config: TrainConfig, algo: str, env_kwargs: list[dict[str, Any]]):
         return env
 
     def factory() -> gym.Env:
-        return Monitor(EnvMixture([build(kwargs) for kwargs in env_kwargs]))
+        return EnvMixture([build(kwargs) for kwargs in env_kwargs])
 
     return factory
 
 
 def make_vec_env(config: TrainConfig, algo: str, n_envs: int, seed: int, kwargs_list):
-    """``n_envs`` envs (``SubprocVecEnv`` when more than one), seeded ``seed + i``."""
+    """``n_envs`` monitored envs (``SubprocVecEnv`` when more than one), seeded ``seed + i``
+    (stable-baselines3's ``make_vec_env``)."""
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    factories = [make_env(config, algo, kwargs_list) for _ in range(n_envs)]
-    venv = SubprocVecEnv(factories) if n_envs > 1 else DummyVecEnv(factories)
-    venv.seed(seed)
-    return venv
+    return sb3_make_vec_env(
+        make_env(config, algo, kwargs_list),
+        n_envs=n_envs,
+        seed=seed,
+        vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
+    )
 
 
-def _normalized(venv, config: TrainConfig, stats: Path | None, training: bool):
+def _normalized(venv, config: TrainConfig, stats: Path | None):
+    """``venv`` in a training ``VecNormalize``: fresh, or with the saved ``stats``."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     if not config.normalize:
@@ -118,8 +122,7 @@ def _normalized(venv, config: TrainConfig, stats: Path | None, training: bool):
         gamma = config.hyperparams.get("gamma", 0.99)
         return VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=gamma)
     venv = VecNormalize.load(str(stats), venv)
-    venv.training = training
-    venv.norm_reward = venv.norm_reward and training
+    venv.training = True
     return venv
 
 
@@ -178,7 +181,9 @@ def _callbacks(
             self.bar.close()
 
     class Checkpoint(BaseCallback):
-        """Save a model directory every ``checkpoint_freq`` env steps."""
+        """Save a model directory every ``checkpoint_freq`` env steps (SB3's
+        CheckpointCallback writes flat, step-named files; resume and loading need the model
+        and its normaliser together in one directory)."""
 
         def _on_step(self) -> bool:
             every = config.checkpoint_freq
@@ -302,7 +307,7 @@ def train(
     set_random_seed(seed)
     venv = make_vec_env(config, algo, config.n_envs, seed, list(config.train_envs))
     try:
-        venv = _normalized(venv, config, start and start / NORMALIZER_FILE, training=True)
+        venv = _normalized(venv, config, start and start / NORMALIZER_FILE)
     except Exception as error:
         venv.close()
         raise TrainingError(

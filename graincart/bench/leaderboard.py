@@ -65,6 +65,12 @@ CONFIDENCE = 0.95
 CHART_DIR = "charts"
 LEADERBOARD_FILE = "LEADERBOARD.md"
 AGGREGATE_CHART = "aggregate_iqm.png"
+ACCURACY_NOTE = (
+    f"Formation accuracy: the same IQM for `{ACCURACY_METRIC}` (lower is better, so the "
+    "normalised score is 1 - (value - baseline) / |baseline|), over the seeds where the auger "
+    "ran; read it with the grain score above, since a run that ends before unloading has no "
+    "spout distance."
+)
 ACCURACY_CHART = "aggregate_accuracy_iqm.png"
 SCORE_DECIMALS = 3
 _DECIMALS_BY_UNIT = {"%": 1, "m": 2, "kg": 0, "s": 1, "ms": 2, "count": 2, "fraction": 3}
@@ -287,8 +293,10 @@ def _aggregate_lines(
     baseline: str,
     metric: str = SCORE_METRIC,
     chart: str = AGGREGATE_CHART,
+    heading: str = "Aggregate",
+    note: tuple[str, ...] = (),
 ) -> list[str]:
-    """An aggregate section: IQM table and chart."""
+    """An aggregate section: ``## heading``, the ``note`` paragraphs, IQM table and chart."""
     rows = []
     for policy, result in aggregate.items():
         cells = (
@@ -302,22 +310,10 @@ def _aggregate_lines(
             ]
         )
         rows.append([_code(policy), board.kinds[policy], *cells])
-    if metric == SCORE_METRIC:
-        heading = "## Aggregate"
-        note = []
-    else:
-        heading = f"## Aggregate: {metric}"
-        note = [
-            "",
-            f"Formation accuracy: the same IQM for {_code(metric)} (lower is better, so the "
-            "normalised score is 1 - (value - baseline) / |baseline|), over the seeds where "
-            "the auger ran; read it with the grain score above, since a run that ends before "
-            "unloading has no spout distance.",
-        ]
     return [
         "",
-        heading,
-        *note,
+        f"## {heading}",
+        *(line for paragraph in note for line in ("", paragraph)),
         "",
         f"Interquartile mean (IQM) over all seeds of all scenarios of the {_code(metric)} "
         f"score normalised to {_code(baseline)} per scenario: 1 + (value - baseline) / |baseline| "
@@ -543,7 +539,15 @@ def render_leaderboard(
     lines = [
         *_header_lines(board, baseline_policy),
         *_aggregate_lines(board, aggregate, baseline_policy),
-        *_aggregate_lines(board, accuracy, baseline_policy, ACCURACY_METRIC, ACCURACY_CHART),
+        *_aggregate_lines(
+            board,
+            accuracy,
+            baseline_policy,
+            ACCURACY_METRIC,
+            ACCURACY_CHART,
+            heading=f"Aggregate: {ACCURACY_METRIC}",
+            note=(ACCURACY_NOTE,),
+        ),
     ]
     for scenario, chart_file in chart_files.items():
         by_policy = board.entries[scenario]

@@ -259,15 +259,18 @@ def _reject_constant(token: str) -> None:
 
 
 def _result_files(source: str | os.PathLike | Iterable[str | os.PathLike]) -> list[Path]:
-    """The files named by ``source``: a ``*.json`` tree under a directory, a file, or files."""
-    if isinstance(source, str | os.PathLike):
-        root = Path(source)
-        return sorted(root.rglob("*.json")) if root.is_dir() else [root]
-    return [Path(item) for item in source]
+    """The files named by ``source``: a ``*.json`` tree under a directory, a file, or several
+    of those."""
+    items = [source] if isinstance(source, str | os.PathLike) else source
+    files = []
+    for item in map(Path, items):
+        files += sorted(item.rglob("*.json")) if item.is_dir() else [item]
+    return files
 
 
 def read_results(source: str | os.PathLike | Iterable[str | os.PathLike]) -> list[dict[str, Any]]:
-    """Read and validate results from a directory (all ``*.json`` below it), a file, or files.
+    """Read and validate results from a directory (all ``*.json`` below it), a file, or a list
+    of directories and files.
 
     Raises :class:`ResultsError` naming the file for invalid JSON, a schema violation, or two
     files holding the same (policy, scenario, seed, episode).

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graincart.planners.formation import FormationPlan, pair_gaps
+from graincart.planners.formation import FormationPlan, pair_gaps, spout_and_bin
 
 COLORS = {
     "combine": "tab:green",
@@ -348,17 +348,17 @@ def spout_distance(states) -> np.ndarray:
 def simulated_spout_distance(plan: FormationPlan, combine_sim, tractor_sim) -> tuple:
     """(t, distance [m]) from the spout of the simulated combine to the bin centre of the
     simulated cart, on the tractor simulation's times."""
-    v = plan.vehicles
     t = tractor_sim.t
-    cx = np.interp(t, combine_sim.t, combine_sim.pose[:, 0])
-    cy = np.interp(t, combine_sim.t, combine_sim.pose[:, 1])
-    ch = np.interp(t, combine_sim.t, combine_sim.pose[:, 2])
-    spx = cx + v.combine.spout_x * np.cos(ch) - v.combine.spout_y * np.sin(ch)
-    spy = cy + v.combine.spout_x * np.sin(ch) + v.combine.spout_y * np.cos(ch)
-    cart = tractor_sim.cart
-    bx = cart[:, 0] + v.cart.bin_center_x * np.cos(cart[:, 2])
-    by = cart[:, 1] + v.cart.bin_center_x * np.sin(cart[:, 2])
-    return t, np.hypot(spx - bx, spy - by)
+    cx, cy, ch = (np.interp(t, combine_sim.t, combine_sim.pose[:, i]) for i in range(3))
+    kx, ky, kh = tractor_sim.cart.T
+    (sx, sy), (bx, by) = spout_and_bin(
+        plan.vehicles,
+        ([cx], [cy]),
+        ([np.cos(ch)], [np.sin(ch)]),
+        ([kx], [ky]),
+        ([np.cos(kh)], [np.sin(kh)]),
+    )
+    return t, np.hypot(sx - bx, sy - by)
 
 
 def figure8(
