@@ -33,6 +33,7 @@ derivative of eq. 21, psi' = l kappa' / (1 + l^2 kappa^2).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -167,33 +168,138 @@ def off_axle_heading(hitch_point, sigma_span: tuple[float, float], theta_end: fl
     return lambda sigma: sol.sol(np.atleast_1d(np.asarray(sigma, dtype=float)))[0]
 
 
-def off_axle_tractor(hitch: J.PlanarJet, theta, b: float) -> J.PlanarJet:
-    """Tractor axle jet (order 3) p = h + b e_p from the hitch jet (order >= 3) and heading.
+def off_axle_rates(theta, hitch: J.PlanarJet, b: float) -> list:
+    """Derivatives [w1, w2, w3] of the off-axle tractor heading along its ODE, from the
+    heading and the hitch point's jet: a jet of order k gives k of them (numeric or symbolic).
 
-    With w_k = d^k theta_p / d sigma^k and hk = d^k h / d sigma^k:
-    w1 = -(e x h1)/b, w2 = -(e x h2 - w1 e.h1)/b,
-    w3 = -(e x h3 - w2 e.h1 - 2 w1 e.h2 - w1^2 e x h1)/b.
+    With e = (cos, sin)(theta_p) and hk = d^k h / d sigma^k: w1 = -(e x h1)/b,
+    w2 = -(e x h2 - w1 e.h1)/b, w3 = -(e x h3 - w2 e.h1 - 2 w1 e.h2 - w1^2 e x h1)/b.
     """
     hx, hy = hitch
-    c, s = np.cos(theta), np.sin(theta)
+    c, s = J.cos(theta), J.sin(theta)
+    along = [c * hx[k] + s * hy[k] for k in range(len(hx))]  # e . h^(k)
+    across = [c * hy[k] - s * hx[k] for k in range(len(hx))]  # e x h^(k)
+    w = [-across[1] / b]
+    if len(hx) > 2:
+        w.append(-(across[2] - w[0] * along[1]) / b)
+    if len(hx) > 3:
+        w.append(-(across[3] - w[1] * along[1] - 2.0 * w[0] * along[2] - w[0] ** 2 * across[1]) / b)
+    return w
 
-    def along(k):  # e . h^(k)
-        return c * hx[k] + s * hy[k]
 
-    def across(k):  # e x h^(k)
-        return c * hy[k] - s * hx[k]
-
-    w1 = -across(1) / b
-    w2 = -(across(2) - w1 * along(1)) / b
-    w3 = -(across(3) - w2 * along(1) - 2.0 * w1 * along(2) - w1**2 * across(1)) / b
-    # p^(k) = h^(k) + b e_p^(k) with e_p' = w1 n, e_p'' = w2 n - w1^2 e,
-    # e_p''' = (w3 - w1^3) n - 3 w1 w2 e, where e = (c, s) and n = (-s, c).
-    ge = [1.0, 0.0, -(w1**2), -3.0 * w1 * w2]
-    gn = [0.0, w1, w2, w3 - w1**3]
+def off_axle_tractor(hitch: J.PlanarJet, theta, b: float) -> J.PlanarJet:
+    """Tractor axle jet p = h + b e_p from the hitch jet (order 1 to 3) and a heading that
+    solves the hitch ODE (numeric or symbolic); of the hitch jet's order."""
+    hx, hy = hitch
+    c, s = J.cos(theta), J.sin(theta)
+    w = off_axle_rates(theta, hitch, b) + [None, None]
+    # e_p^(k) = ge_k e + gn_k n with e = (c, s), n = (-s, c): e_p' = w1 n,
+    # e_p'' = w2 n - w1^2 e, e_p''' = (w3 - w1^3) n - 3 w1 w2 e.
+    ge, gn = [1.0, 0.0], [0.0, w[0]]
+    if w[1] is not None:
+        ge.append(-(w[0] ** 2))
+        gn.append(w[1])
+    if w[2] is not None:
+        ge.append(-3.0 * w[0] * w[1])
+        gn.append(w[2] - w[0] ** 3)
     return (
-        [hx[k] + b * (ge[k] * c - gn[k] * s) for k in range(4)],
-        [hy[k] + b * (ge[k] * s + gn[k] * c) for k in range(4)],
+        [hx[k] + b * (ge[k] * c - gn[k] * s) for k in range(len(ge))],
+        [hy[k] + b * (ge[k] * s + gn[k] * c) for k in range(len(ge))],
     )
+
+
+# -- The off-axle heading on a sample grid (what the formation planner plans with) --------
+
+
+def off_axle_terminal(theta, hitch: J.PlanarJet, b: float):
+    """Residual sin(theta_p - phi_h) - b phi_h' / |h'| of the terminal heading, phi_h the
+    hitch path's heading: zero on the bounded solution along a circle, and to first order in
+    b elsewhere. Numeric or symbolic; hitch jet order >= 2."""
+    hx, hy = hitch
+    speed_sq = hx[1] ** 2 + hy[1] ** 2
+    speed = J.sqrt(speed_sq)
+    turn = (hx[1] * hy[2] - hy[1] * hx[2]) / speed_sq  # phi_h'
+    return (J.sin(theta) * hx[1] - J.cos(theta) * hy[1]) / speed - b * turn / speed
+
+
+def off_axle_collocation(theta, hitch: J.PlanarJet, b: float, step):
+    """Residuals (N - 1) of the hitch ODE between samples ``step`` [m] apart:
+    theta_{k+1} - theta_k - step/2 (w1_k + w1_{k+1}) + step^2/12 (w2_{k+1} - w2_k), the
+    Hermite-Obreshkov rule of order 4 (A-stable, so steps of several b are fine). ``theta``
+    (N,) and the hitch jet (order >= 2) at the samples; numeric or symbolic columns."""
+    w1, w2 = off_axle_rates(theta, hitch, b)[:2]
+    n = w1.shape[0]
+    head, tail = slice(0, n - 1), slice(1, n)
+    return (
+        theta[tail]
+        - theta[head]
+        - 0.5 * step * (w1[head] + w1[tail])
+        + step**2 / 12.0 * (w2[tail] - w2[head])
+    )
+
+
+def off_axle_headings(hitch: J.PlanarJet, step: float, b: float) -> np.ndarray:
+    """Tractor headings (N,) [rad] at samples ``step`` [m] apart on the hitch jet (order >= 2,
+    numpy): :func:`off_axle_terminal` at the last sample, then :func:`off_axle_collocation`
+    solved backward sample by sample with Newton's method.
+
+    Backward the ODE contracts, so the terminal guess matters only within a few b of the
+    end; tests/test_flatness.py measures the distance to an adaptive solver.
+    """
+    hx = np.column_stack(hitch[0][:3])
+    hy = np.column_stack(hitch[1][:3])
+    theta = np.empty(len(hx))
+    speed = math.hypot(hx[-1, 1], hy[-1, 1])
+    turn = (hx[-1, 1] * hy[-1, 2] - hy[-1, 1] * hx[-1, 2]) / speed**2
+    ratio = b * turn / speed
+    if not abs(ratio) < 1.0:
+        raise FlatnessSingularity(
+            f"off-axle heading: the hitch path ends on a radius of {speed / abs(turn):.3g} m, "
+            f"tighter than the hitch offset b = {b} m"
+        )
+    theta[-1] = math.atan2(hy[-1, 1], hx[-1, 1]) + math.asin(ratio)
+
+    def rates(th, k):  # w1, w2 and their theta-derivatives at sample k
+        c, s = math.cos(th), math.sin(th)
+        al1, al2 = c * hx[k, 1] + s * hy[k, 1], c * hx[k, 2] + s * hy[k, 2]
+        ac1, ac2 = c * hy[k, 1] - s * hx[k, 1], c * hy[k, 2] - s * hx[k, 2]
+        w1, dw1 = -ac1 / b, al1 / b
+        return w1, -(ac2 - w1 * al1) / b, dw1, (al2 + dw1 * al1 + w1 * ac1) / b
+
+    h2 = step * step / 12.0
+    for k in range(len(theta) - 2, -1, -1):
+        w1n, w2n, _, _ = rates(theta[k + 1], k + 1)
+        th = theta[k + 1] - step * w1n
+        for _ in range(50):
+            w1, w2, dw1, dw2 = rates(th, k)
+            g = theta[k + 1] - th - 0.5 * step * (w1 + w1n) + h2 * (w2n - w2)
+            delta = g / (-1.0 - 0.5 * step * dw1 - h2 * dw2)
+            th -= delta
+            if abs(delta) < 1e-14:
+                break
+        else:
+            raise FlatnessSingularity(f"off-axle heading: Newton did not converge at sample {k}")
+        theta[k] = th
+    return theta
+
+
+def hermite_heading(nodes: np.ndarray, theta: np.ndarray, w1, w2, sigma) -> np.ndarray:
+    """Quintic Hermite interpolation at ``sigma`` of headings ``theta`` at ``nodes`` [m] with
+    their first two derivatives ``w1, w2`` (the planner's heading between its samples)."""
+    sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
+    j = np.clip(np.searchsorted(nodes, sigma, side="right") - 1, 0, len(nodes) - 2)
+    h = nodes[j + 1] - nodes[j]
+    u = (sigma - nodes[j]) / h
+    u3, u4, u5 = u**3, u**4, u**5
+    basis = (
+        (1 - 10 * u3 + 15 * u4 - 6 * u5, theta[j]),
+        (u - 6 * u3 + 8 * u4 - 3 * u5, h * w1[j]),
+        (0.5 * (u**2 - 3 * u3 + 3 * u4 - u5), h**2 * w2[j]),
+        (10 * u3 - 15 * u4 + 6 * u5, theta[j + 1]),
+        (-4 * u3 + 7 * u4 - 3 * u5, h * w1[j + 1]),
+        (0.5 * (u3 - 2 * u4 + u5), h**2 * w2[j + 1]),
+    )
+    return sum(weight * value for weight, value in basis)
 
 
 @dataclass(frozen=True)

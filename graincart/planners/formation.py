@@ -156,22 +156,31 @@ def _circle_groups(vehicles: VehicleSet):
 
 
 def formation_terms(
-    coeffs, samples: WindowSamples, vehicles: VehicleSet, offset, min_progress: float, slots=None
+    coeffs,
+    samples: WindowSamples,
+    vehicles: VehicleSet,
+    offset,
+    min_progress: float,
+    slots=None,
+    theta=None,
 ):
     """Constraint terms of eq. 13 for deviation coefficients ``coeffs`` (a0..an, b0..bn).
 
     Works with floats (numpy) or CasADi symbols. ``slots`` is a dict of (N, K) arrays
     ``mover`` (0 tractor, 1 cart), ``ox, oy`` (mover circle centre, body frame), ``cx, cy``
-    (combine circle centre) and ``d`` (required distance); None skips collisions. Returns a
-    dict of per-sample terms, each feasible when <= 0, plus ``dev_sq``.
+    (combine circle centre) and ``d`` (required distance); None skips collisions. ``theta``:
+    the tractor headings at the samples for an off-axle hitch (numpy: None computes them,
+    :func:`graincart.planners.flatness.off_axle_headings`). Returns a dict of per-sample
+    terms, each feasible when <= 0, plus ``dev_sq``.
     """
-    chain = _formation_jets(coeffs, samples, vehicles, offset)
+    chain = _formation_jets(coeffs, samples, vehicles, offset, theta)
     return _terms(chain, samples, vehicles, min_progress, slots)
 
 
-def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> dict:
-    """dev^2 and the jets of the formation for ``coeffs``: cart (order 3), tractor (order 2),
-    the unit tangents of combine ``e_c``, cart ``e_t`` and tractor ``e_p`` (order 1)."""
+def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset, theta=None):
+    """dev^2 and the jets of the formation for ``coeffs``: cart (order 3), hitch point and
+    tractor (order 2), the unit tangents of combine ``e_c``, cart ``e_t`` and tractor ``e_p``
+    (order 1), and ``theta``, the off-axle tractor headings (None for a kingpin)."""
     n1 = len(coeffs) // 2
     dx, dy = offset
     qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=3)
@@ -180,9 +189,29 @@ def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset
     qx[0] = qx[0] + dx
     qy[0] = qy[0] + dy
     cart, e_c = F.cart_from_leader(samples.combine, qx, qy)  # order 3
-    tractor, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)  # order 2
+    hitch, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)  # order 2
+    tractor = hitch
+    if vehicles.mount == "off_axle":
+        b = vehicles.hitch_offset
+        if theta is None:
+            theta = F.off_axle_headings(hitch, _sample_step(samples), b)
+        tractor = F.off_axle_tractor(hitch, theta, b)  # order 2
     e_p = J.unit_tangent(tractor)  # order 1
-    return {"dev_sq": dev_sq, "cart": cart, "e_c": e_c, "tractor": tractor, "e_t": e_t, "e_p": e_p}
+    return {
+        "dev_sq": dev_sq,
+        "cart": cart,
+        "e_c": e_c,
+        "hitch": hitch,
+        "tractor": tractor,
+        "e_t": e_t,
+        "e_p": e_p,
+        "theta": theta,
+    }
+
+
+def _sample_step(samples: WindowSamples) -> float:
+    """Spacing of a window's (evenly spaced) samples [m]."""
+    return samples.length / (len(samples.tau) - 1)
 
 
 def _terms(chain: dict, samples: WindowSamples, vehicles: VehicleSet, min_progress, slots):
@@ -338,13 +367,17 @@ _G_ORDER = ("deviation", "steer_hi", "steer_lo", "hitch", "spout", "progress")
 class _Problem:
     """One window's numeric data for a solver call."""
 
-    samples: WindowSamples
+    samples: WindowSamples  # the samples the NLP holds (a screened subset, or the window)
     fixed: np.ndarray  # (2, n_fixed) leading coefficients of a and b
     slots: dict
     x0: np.ndarray  # free coefficients, a then b
     z0: float | None = None  # CasADi: start of the epigraph variable [m^2] (default R^2)
     lam_g0: np.ndarray | None = None  # CasADi: (rows, n') multipliers of the first n' samples
     lam_g: np.ndarray | None = None  # CasADi: (rows, n) multipliers of the solution (by solve)
+    window: WindowSamples | None = None  # off-axle: every sample (its heading ODE needs all)
+    subset: np.ndarray | None = None  # off-axle: indices of ``samples`` in ``window``
+    theta0: np.ndarray | None = None  # off-axle: the headings at x0, every sample [rad]
+    theta_model: tuple | None = None  # CasADi, off-axle: (theta0, G, x0) used (by solve)
 
 
 def _split(x_free, fixed, n_coeffs):
@@ -377,11 +410,20 @@ SIZE_STEP = 8  # screened NLPs are built for sample counts in steps of this
 class CasadiSolver:
     """Eq. 13 as a CasADi NLP over a number of sample slots, built once per (slots, fixed
     coefficients) and reused. The sample positions tau are parameters, so one NLP serves any
-    subset of a window's samples up to its size; unused slots are rows without a bound."""
+    subset of a window's samples up to its size; unused slots are rows without a bound.
+
+    Off-axle hitch: the tractor headings come from the hitch ODE on every sample of the
+    window (:func:`~graincart.planners.flatness.off_axle_headings`, outside the NLP) and
+    enter it as their first-order model theta(x) ~ theta(x0) + G (x - x0) at the start x0,
+    G = d theta / d x by the implicit function theorem on the ODE's residuals
+    (:meth:`heading_gradient`); ``_solve_window`` re-solves from the solution until the
+    model's headings there are the ODE's, where the NLP's values and gradients are exact.
+    """
 
     def __init__(self, vehicles: VehicleSet, offset, config: PlannerConfig):
         self.vehicles, self.offset, self.config = vehicles, offset, config
         self._solvers: dict[tuple[int, int], object] = {}
+        self._residuals: dict[int, object] = {}
         self.last = None  # the CasADi Function of the last solve (for its stats())
 
     def _size(self, n: int) -> int:
@@ -395,25 +437,27 @@ class CasadiSolver:
     def _build(self, n_fixed: int, n: int):
         import casadi as ca
 
-        cfg = self.config
+        cfg, v = self.config, self.vehicles
         k, nc = cfg.collision_slots, cfg.n_coeffs
-        nfree = nc - n_fixed
-        x = ca.SX.sym("x", 2 * nfree + 1)
-        tau = ca.SX.sym("tau", n)
-        jet = ca.SX.sym("jet", n, 10)
+        nfree = 2 * (nc - n_fixed)
+        x = ca.SX.sym("x", nfree + 1)
         fixed = ca.SX.sym("fixed", 2, max(n_fixed, 1))
         length = ca.SX.sym("L")
+        samples, params = _symbolic_samples(ca, n, length)
         slot = ca.SX.sym("slots", n, len(SLOT_KEYS) * k)
-        combine = ([jet[:, i] for i in range(5)], [jet[:, 5 + i] for i in range(5)])
-        samples = WindowSamples(None, tau, length, combine)
         slots = {key: slot[:, i * k : (i + 1) * k] for i, key in enumerate(SLOT_KEYS)}
         coeffs = _split(x, fixed[:, :n_fixed] if n_fixed else np.zeros((2, 0)), nc)
-        terms = formation_terms(
-            coeffs, samples, self.vehicles, self.offset, cfg.min_progress, slots
-        )
+        theta = None
+        if v.mount == "off_axle":  # the headings' first-order model at x_at
+            theta_at = ca.SX.sym("theta_at", n)
+            gradient = ca.SX.sym("theta_grad", n, nfree)
+            x_at = ca.SX.sym("x_at", nfree)
+            theta = theta_at + ca.mtimes(gradient, x[:nfree] - x_at)
+            params += [theta_at, gradient, x_at]
+        terms = formation_terms(coeffs, samples, v, self.offset, cfg.min_progress, slots, theta)
         z = x[-1]
         g = ca.vertcat(terms["dev_sq"] - z, _stack_terms(terms, lambda p: ca.vertcat(*p)))
-        p = ca.vertcat(tau, ca.vec(jet), ca.vec(fixed), length, ca.vec(slot))
+        params += [fixed, length, slot]
         opts = {
             "qpsol": "qpoases",
             "qpsol_options": {"printLevel": "none", "error_on_fail": False},
@@ -426,9 +470,41 @@ class CasadiSolver:
             "tol_du": SQP_TOL,
             "error_on_fail": False,
         }
-        return ca.nlpsol(
-            f"formation{n_fixed}_{n}", "sqpmethod", {"x": x, "p": p, "f": z, "g": g}, opts
+        nlp = {"x": x, "p": ca.vertcat(*[ca.vec(q) for q in params]), "f": z, "g": g}
+        return ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts)
+
+    def heading_gradient(self, window: WindowSamples, fixed, x_free, theta) -> np.ndarray:
+        """G = d theta / d x_free (N, len(x_free)) of the off-axle headings ``theta`` (N,)
+        that solve the hitch ODE on ``window`` for the free coefficients ``x_free``."""
+        import casadi as ca
+
+        n_fixed, n = fixed.shape[1], len(window.tau)
+        if n_fixed not in self._residuals:
+            nfree = 2 * (self.config.n_coeffs - n_fixed)
+            x = ca.SX.sym("x", nfree)
+            th = ca.SX.sym("theta", n)
+            fix = ca.SX.sym("fixed", 2, max(n_fixed, 1))
+            length = ca.SX.sym("L")
+            samples, params = _symbolic_samples(ca, n, length)
+            coeffs = _split(
+                x, fix[:, :n_fixed] if n_fixed else np.zeros((2, 0)), self.config.n_coeffs
+            )
+            hitch = _formation_jets(coeffs, samples, self.vehicles, self.offset, th)["hitch"]
+            b = self.vehicles.hitch_offset
+            end = tuple([d[n - 1] for d in axis] for axis in hitch)
+            r = ca.vertcat(
+                F.off_axle_collocation(th, hitch, b, length / (n - 1)),
+                F.off_axle_terminal(th[n - 1], end, b),
+            )
+            inputs = [x, th, *params, fix, length]
+            self._residuals[n_fixed] = ca.Function(
+                "heading_residuals", inputs, [ca.jacobian(r, th), ca.jacobian(r, x)]
+            )
+        fix = fixed if n_fixed else np.zeros((2, 1))
+        d_theta, d_x = self._residuals[n_fixed](
+            x_free, theta, window.tau, _jet_columns(window), fix, window.length
         )
+        return -np.linalg.solve(np.asarray(d_theta), np.asarray(d_x))
 
     def solve(self, prob: _Problem) -> tuple[np.ndarray, float, str]:
         """Free coefficients, objective (max dev^2) and solver status."""
@@ -439,18 +515,15 @@ class CasadiSolver:
                 self._solvers[n_fixed, size] = self._build(n_fixed, size)
         solver = self.last = self._solvers[n_fixed, size]
         pad = np.minimum(np.arange(size), n - 1)  # unused slots repeat the last sample
-        jet = np.column_stack(prob.samples.combine[0] + prob.samples.combine[1])[pad]
+        params = [prob.samples.tau[pad], _jet_columns(prob.samples)[pad].ravel(order="F")]
+        if self.vehicles.mount == "off_axle":
+            gradient = self.heading_gradient(prob.window, prob.fixed, prob.x0, prob.theta0)
+            rows = prob.subset[pad]
+            params += [prob.theta0[rows], gradient[rows].ravel(order="F"), prob.x0]
+            prob.theta_model = (prob.theta0, gradient, prob.x0)
         fixed = prob.fixed if n_fixed else np.zeros((2, 1))
         slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
-        p = np.concatenate(
-            [
-                prob.samples.tau[pad],
-                jet.ravel(order="F"),
-                fixed.ravel(order="F"),
-                [prob.samples.length],
-                slot.ravel(order="F"),
-            ]
-        )
+        params += [fixed.ravel(order="F"), [prob.samples.length], slot.ravel(order="F")]
         rows = 1 + len(_G_ORDER) + self.config.collision_slots
         ubg = np.tile(np.where(np.arange(size) < n, 0.0, np.inf), rows)
         z0 = self.vehicles.deviation_radius**2 if prob.z0 is None else prob.z0
@@ -458,6 +531,9 @@ class CasadiSolver:
         if prob.lam_g0 is not None:  # collision rows start from 0: their pairs are re-picked
             m = 1 + len(_G_ORDER)
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
+        else:  # the epigraph rows share the objective's unit multiplier: the first QP then
+            lam[0, :n] = 1.0 / n  # has a positive definite Hessian, not an unbounded LP
+        p = np.concatenate([np.ravel(q) for q in params])
         with _quiet_stdout():
             sol = solver(x0=np.append(prob.x0, z0), p=p, ubg=ubg, lbg=-np.inf, lam_g0=lam.ravel())
         xs = np.asarray(sol["x"]).ravel()
@@ -466,8 +542,24 @@ class CasadiSolver:
         return xs[:-1], float(xs[-1]), status
 
 
+def _symbolic_samples(ca, n: int, length) -> tuple[WindowSamples, list]:
+    """Window samples as CasADi symbols, and the symbols: tau (n,) and the combine jet
+    (n, 10), columns as :func:`_jet_columns`."""
+    tau = ca.SX.sym("tau", n)
+    jet = ca.SX.sym("jet", n, 10)
+    combine = ([jet[:, i] for i in range(5)], [jet[:, 5 + i] for i in range(5)])
+    return WindowSamples(None, tau, length, combine), [tau, jet]
+
+
+def _jet_columns(samples: WindowSamples) -> np.ndarray:
+    """(n, 10) combine jet columns: x derivatives 0-4, then y."""
+    return np.column_stack(samples.combine[0] + samples.combine[1])
+
+
 class SlsqpSolver:
-    """Eq. 13 evaluated with numpy and solved by scipy SLSQP (finite-difference Jacobians)."""
+    """Eq. 13 evaluated with numpy and solved by scipy SLSQP (finite-difference Jacobians).
+    An off-axle hitch's headings are eliminated: computed from the coefficients by
+    :func:`~graincart.planners.flatness.off_axle_headings`."""
 
     def __init__(self, vehicles: VehicleSet, offset, config: PlannerConfig):
         self.vehicles, self.offset, self.config = vehicles, offset, config
@@ -477,14 +569,11 @@ class SlsqpSolver:
 
         cfg, nc = self.config, self.config.n_coeffs
 
-        def terms(x):
+        def ineq(x):  # SLSQP wants >= 0
             coeffs = _split(x[:-1], prob.fixed, nc)
-            return formation_terms(
+            t = formation_terms(
                 coeffs, prob.samples, self.vehicles, self.offset, cfg.min_progress, prob.slots
             )
-
-        def ineq(x):  # SLSQP wants >= 0
-            t = terms(x)
             return -np.concatenate([t["dev_sq"] - x[-1], _stack_terms(t, np.concatenate)])
 
         x0 = np.append(prob.x0, self.vehicles.deviation_radius**2)
@@ -539,6 +628,8 @@ class Window:
     solve_time_s: float
     continuity: int | None = None
     """Derivatives of the deviation continuous with the previous window (None: the first)."""
+    tractor_heading: np.ndarray | None = None
+    """Off-axle hitch: the tractor heading [rad] at the window's evenly spaced samples."""
 
 
 def shift_polynomial(coeffs, start: float, ratio: float) -> np.ndarray:
@@ -551,12 +642,14 @@ def shift_polynomial(coeffs, start: float, ratio: float) -> np.ndarray:
     return out
 
 
-def _evaluate(coeffs, samples, vehicles, offset, cfg) -> tuple[dict, np.ndarray, list]:
+def _evaluate(coeffs, samples, vehicles, offset, cfg):
     """Terms of eq. 13 (no slots) and every circle pair's clearance (N, P) [m] at every
-    sample, for numeric ``coeffs``; and the pair list."""
+    sample, for numeric ``coeffs``; the pair list; the off-axle tractor headings (None for
+    a kingpin)."""
     chain = _formation_jets(coeffs, samples, vehicles, offset)
     gaps, pairs = pair_gaps(_poses(chain, samples), vehicles)
-    return _terms(chain, samples, vehicles, cfg.min_progress, None), gaps, pairs
+    terms = _terms(chain, samples, vehicles, cfg.min_progress, None)
+    return terms, gaps, pairs, chain["theta"]
 
 
 def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
@@ -646,8 +739,11 @@ class FormationPlan:
         qx = [qx[0] + self.offset[0], *qx[1:]]
         qy = [qy[0] + self.offset[1], *qy[1:]]
         cart, e_c = F.cart_from_leader(c, qx, qy)
-        tractor, e_t = F.kingpin_tractor(cart, self.vehicles.cart.hitch_length)
         v = self.vehicles
+        tractor, e_t = F.kingpin_tractor(cart, v.cart.hitch_length)
+        if v.mount == "off_axle":
+            theta = self._nominal_heading(sigma) if nominal else self.tractor_heading(sigma)
+            tractor = F.off_axle_tractor(tractor, theta, v.hitch_offset)
         spout, bin_center = spout_and_bin(v, c, e_c, cart, e_t)
         e_p = J.unit_tangent(tractor)
         return F.FormationStates(
@@ -658,6 +754,32 @@ class FormationPlan:
             spout=np.stack(spout, axis=1),
             bin_center=np.stack(bin_center, axis=1),
         )
+
+    def tractor_heading(self, sigma) -> np.ndarray:
+        """Off-axle hitch: the planned tractor heading [rad] at combine arc length ``sigma``."""
+        sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
+        idx = np.searchsorted([w.sigma0 for w in self.windows[1:]], sigma, side="right")
+        out = np.empty_like(sigma)
+        for i, w in enumerate(self.windows):
+            m = idx == i
+            if m.any():
+                out[m] = _window_heading(
+                    w, self.trajectory, self.vehicles, self.offset, self.config, sigma[m]
+                )
+        return out
+
+    def _nominal_heading(self, sigma) -> np.ndarray:
+        """Off-axle tractor heading [rad] on the nominal formation (zero deviation), from the
+        hitch ODE integrated backward over the whole path (an adaptive solver)."""
+        traj, v = self.trajectory, self.vehicles
+        s_end = float(traj.sigma(traj.t_end)[0])
+        end = _nominal_hitch(self, np.array([s_end]))
+        theta_end = float(F.off_axle_headings(end, 1.0, v.hitch_offset)[-1])
+        span = (min(float(np.min(sigma)), s_end), s_end)
+        heading = F.off_axle_heading(
+            lambda s: _nominal_hitch(self, s), span, theta_end, v.hitch_offset
+        )
+        return heading(sigma)
 
     def poses(self, t, *, nominal: bool = False) -> Poses:
         s = self.states(t, nominal=nominal)
@@ -675,6 +797,26 @@ class FormationPlan:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         gaps, _ = pair_gaps(self.poses(t, nominal=nominal), self.vehicles)
         return t[gaps.min(axis=1) < 0]
+
+
+def _nominal_hitch(plan: FormationPlan, sigma: np.ndarray) -> J.PlanarJet:
+    """Hitch-point jet (order 2) of the nominal formation at combine arc length ``sigma``."""
+    samples = WindowSamples(
+        sigma, sigma, 1.0, J.from_stack(plan.trajectory.path_derivatives(sigma, order=4))
+    )
+    zero = np.zeros(2 * plan.config.n_coeffs)
+    kingpin = replace(plan.vehicles, mount="kingpin")
+    return _formation_jets(zero, samples, kingpin, plan.offset)["hitch"]
+
+
+def _window_heading(window: Window, traj: Trajectory, vehicles, offset, config, sigma):
+    """Off-axle tractor heading [rad] at ``sigma`` in ``window``: its headings at the
+    samples, interpolated by quintic Hermite with the ODE's first two derivatives."""
+    samples = WindowSamples.from_trajectory(traj, window.sigma0, window.sigma1, config.n_points)
+    theta = window.tractor_heading
+    hitch = _formation_jets(window.coeffs, samples, vehicles, offset, theta)["hitch"]
+    w1, w2 = F.off_axle_rates(theta, hitch, vehicles.hitch_offset)[:2]
+    return F.hermite_heading(samples.sigma, theta, w1, w2, sigma)
 
 
 def _time_of_sigma(traj: Trajectory, sigma: np.ndarray) -> np.ndarray:
@@ -698,11 +840,6 @@ def plan_formation(
     ``progress`` is an optional callable(done_m, total_m) for progress display.
     """
     config = config or PlannerConfig()
-    if vehicles.mount != "kingpin":
-        raise PlannerError(
-            "mount='off_axle': the formation optimiser plans kingpin hitches only; the "
-            "off-axle maps are in graincart.planners.flatness (see the README)"
-        )
     offset = tuple(float(v) for v in (offset or vehicles.nominal_offset()))
     check_offset(vehicles, *offset)
     s_start = float(trajectory.sigma(trajectory.t_start)[0])
@@ -769,25 +906,42 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     outgrows the slots, or a failed solve on it, falls back to every sample.
     """
     nc = config.n_coeffs
-    terms, gaps, pairs = _evaluate(_split(x0, fixed, nc), samples, vehicles, offset, config)
+    start = _evaluate(_split(x0, fixed, nc), samples, vehicles, offset, config)
+    terms, gaps, pairs, theta = start
     worst = gaps  # smallest clearance of each pair over the iterates: picks the slots
     k = config.sample_slots if config.solver == "casadi" else None
     subset = None
     if k is not None and k < config.n_points:
         subset = _seed_samples(_excess(terms, 0.0, gaps, vehicles))
         subset = subset if len(subset) <= k else None
-    x, z, lam, pair_rounds, screen_rounds = x0, None, None, 0, 0
+    x, z, lam, pair_rounds, screen_rounds, linear_rounds = x0, None, None, 0, 0, 0
     while True:
         rows = slice(None) if subset is None else subset
         slots = slots_from_gaps(
             worst[rows], pairs, config.collision_slots, vehicles.clearance_margin
         )
         part = samples if subset is None else _subsample(samples, subset)
-        prob = _Problem(part, fixed, slots, x, z, lam)
+        index = np.arange(len(samples.tau)) if subset is None else subset
+        prob = _Problem(
+            part,
+            fixed,
+            slots,
+            x,
+            z,
+            lam,
+            window=samples,
+            subset=index,
+            theta0=theta,
+        )
         x, objective, status = solver.solve(prob)
         coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
-        terms, gaps, _ = _evaluate(coeffs, samples, vehicles, offset, config)
+        terms, gaps, _, theta = _evaluate(coeffs, samples, vehicles, offset, config)
         worst = np.minimum(worst, gaps)
+        if _heading_drift(prob, x, theta) > HEADING_TOL and linear_rounds < LINEAR_ROUNDS:
+            linear_rounds += 1  # re-solve on the headings' model at the solution
+            if subset is not None:
+                z, lam = objective, prob.lam_g
+            continue
         if subset is not None:
             z, lam = objective, prob.lam_g
             missed = _peaks(_excess(terms, objective, gaps, vehicles), subset)
@@ -800,7 +954,7 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
                 or len(subset) + len(missed) > k
                 or (missed.size and screen_rounds >= SCREEN_ROUNDS)
             ):
-                subset, x, z, lam, pair_rounds = None, x0, None, None, 0
+                subset, x, z, lam, pair_rounds, theta = None, x0, None, None, 0, start[3]
                 continue
             if missed.size:
                 subset = np.concatenate([subset, missed])
@@ -812,8 +966,23 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     bad = _violations(terms, gaps, samples, vehicles, config, times)
     if status != "Solve_Succeeded":
         bad = [replace(v, solver_status=status) for v in bad]
-    window = Window(samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0)
+    window = Window(
+        samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0, None, theta
+    )
     return window, bad
+
+
+HEADING_TOL = 1e-10  # [rad] off-axle: the headings' model and the ODE agree at a solution
+LINEAR_ROUNDS = 20  # off-axle: most re-solves on a new model of the headings per window
+
+
+def _heading_drift(prob: _Problem, x, theta) -> float:
+    """Largest gap [rad] between the headings' first-order model the NLP used and the ODE's
+    headings ``theta`` at its solution ``x`` (0 without a model)."""
+    if prob.theta_model is None:
+        return 0.0
+    at, gradient, x_at = prob.theta_model
+    return float(np.abs(at + gradient @ (x - x_at) - theta).max())
 
 
 SCREEN_SPREAD = 8  # samples spread evenly over the window in the first screened subset
