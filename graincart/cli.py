@@ -90,7 +90,7 @@ def _wrap(text: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``graincart`` argument parser with its ``plan`` and ``demo`` subcommands."""
-    from graincart.vehicles import PRESETS
+    from graincart.vehicles import HITCH_MOUNTS, PRESETS
 
     formatter = argparse.RawDescriptionHelpFormatter
     parser = _Parser(
@@ -163,6 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="full-scale",
         choices=sorted(PRESETS),
         help="vehicle preset (default: %(default)s)",
+    )
+    plan.add_argument(
+        "--mount",
+        choices=HITCH_MOUNTS,
+        help="trailer hitch: kingpin (on the tractor axle) or off_axle (default: the preset's)",
     )
     plan.add_argument(
         "--window-m",
@@ -753,7 +758,7 @@ def cmd_plan(args) -> int:
     """``graincart plan``: exit 0 feasible, 2 infeasible."""
     from graincart.vehicles import preset
 
-    vehicles = preset(args.preset)
+    vehicles = preset(args.preset, **({"mount": args.mount} if args.mount else {}))
     traj, info = _select_track(args)
     case = Case(
         name=f"{vehicles.name}",

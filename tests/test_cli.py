@@ -316,3 +316,14 @@ def test_demo_writes_a_gif_of_the_planner_policy_in_the_world(demo):
     assert video["frames"] > 10
     assert video["episode_metrics"]["collisions"] == 0
     assert video["episode_metrics"]["spilled_kg"] == 0.0
+
+
+def test_plan_off_axle_mount_on_the_embedded_default(tmp_path):
+    code, _, stderr = run(
+        ["plan", "--window", 0, 40, "--mount", "off_axle", "--out", tmp_path, "--quiet"]
+    )
+    assert code == 0, stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    check_summary(summary)
+    assert "mount='off_axle'" in json.dumps(summary)
+    assert summary["feasible"] and summary["collisions_optimised"] == []

@@ -68,3 +68,11 @@ def test_infeasible_scenario_is_refused():
     env = gym.make("GrainCart-v0", preset=full_scale(deviation_radius=0.2), trajectory="straight")
     with pytest.raises(PlannerPolicyError, match=r"no feasible formation plan .*solver: "):
         FlatnessPlannerPolicy(env)
+
+
+def test_off_axle_hitch_headland_turn():
+    """The planner plans the off-axle mount too (its tractor heading from the hitch ODE)."""
+    env = gym.make("GrainCart-v0", trajectory="headland-turn", mount="off_axle")
+    policy = FlatnessPlannerPolicy(env)
+    assert policy.plan.windows[0].tractor_heading is not None
+    assert_unloads_cleanly(run_episode(env, policy)[0])

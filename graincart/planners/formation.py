@@ -769,17 +769,16 @@ class FormationPlan:
         return out
 
     def _nominal_heading(self, sigma) -> np.ndarray:
-        """Off-axle tractor heading [rad] on the nominal formation (zero deviation), from the
-        hitch ODE integrated backward over the whole path (an adaptive solver)."""
-        traj, v = self.trajectory, self.vehicles
+        """Off-axle tractor heading [rad] on the nominal formation (zero deviation): the
+        planner's rule for the hitch ODE at steps of b, backward from the path's end."""
+        traj, b = self.trajectory, self.vehicles.hitch_offset
         s_end = float(traj.sigma(traj.t_end)[0])
-        end = _nominal_hitch(self, np.array([s_end]))
-        theta_end = float(F.off_axle_headings(end, 1.0, v.hitch_offset)[-1])
-        span = (min(float(np.min(sigma)), s_end), s_end)
-        heading = F.off_axle_heading(
-            lambda s: _nominal_hitch(self, s), span, theta_end, v.hitch_offset
-        )
-        return heading(sigma)
+        lo = min(float(np.min(sigma)), s_end - b)
+        nodes = np.linspace(lo, s_end, int(math.ceil((s_end - lo) / b)) + 1)
+        hitch = _nominal_hitch(self, nodes)
+        theta = F.off_axle_headings(hitch, nodes[1] - nodes[0], b)
+        w1, w2 = F.off_axle_rates(theta, hitch, b)[:2]
+        return F.hermite_heading(nodes, theta, w1, w2, sigma)
 
     def poses(self, t, *, nominal: bool = False) -> Poses:
         s = self.states(t, nominal=nominal)
