@@ -159,8 +159,9 @@ def test_integrating_the_plan_inputs_recovers_its_cart(plans, window):
 
 
 def test_receding_windows_keep_the_tractor_heading_nearly_continuous():
-    """Headings are not tied across windows (that would be an equation with a sensitivity of
-    ~1e-6); a C2 deviation keeps the jump at a window's start to O(b l dev''')."""
+    """Headings are not tied across windows (that equation's sensitivity to the free
+    coefficients is ~2e-5 rad per unit); a C2 deviation keeps the jump at a window's start
+    small all the same."""
     traj = default_trajectory()
     s0 = float(traj.sigma(traj.t_start)[0])
     grid = traj.sample_times(4000)
@@ -170,4 +171,4 @@ def test_receding_windows_keep_the_tractor_heading_nearly_continuous():
     assert plan.feasible and len(plan.windows) >= 3
     for w in plan.windows[1:]:
         left, right = plan.tractor_heading(np.array([w.sigma0 - 1e-9, w.sigma0 + 1e-9]))
-        assert abs(left - right) < 1e-3, (w.sigma0, left - right)
+        assert abs(left - right) < 1e-4, (w.sigma0, left - right)

@@ -15,7 +15,8 @@ Two tractor models, two trailer mounts:
   d theta_p / d sigma = -(e_p x h') / b. Its zero dynamics are unstable in forward motion,
   so it is integrated *backward* from the end of the horizon, where it contracts: the
   bounded solution is unique and a terminal guess's error decays like exp(-dsigma / b);
-  everything else stays algebraic. See :func:`off_axle_heading`.
+  everything else stays algebraic. See :func:`off_axle_heading` (adaptive) and
+  :func:`off_axle_headings` (on a sample grid, order 4: what the formation planner uses).
 
 **Parameterisation and standstill (eq. 25).** The maps take jets with respect to a path
 parameter sigma (the combine's arc length in the planner, or time) together with the rate

@@ -31,6 +31,14 @@ pairs enter through ``slots``: the ``collision_slots`` closest pairs at each sam
 constraints; after a solve every pair is checked and violated ones are added, so no pair is
 missed.
 
+**Off-axle hitch** (``vehicles.mount == "off_axle"``): the tractor follows the hitch point
+h = t + l e_t, its heading solving the hitch ODE on the window's samples
+(:func:`~graincart.planners.flatness.off_axle_headings`); the tractor axle is h + b e_p. The
+CasADi NLP sees the headings as a first-order model in the coefficients and is re-solved
+until the model agrees with the ODE at the solution (see :class:`CasadiSolver`); SLSQP
+evaluates the ODE rule directly. Between samples the plan's heading is a quintic Hermite
+interpolant (:meth:`FormationPlan.tractor_heading`).
+
 **Field-length tracks** are planned in receding windows of ``window_m`` metres that
 advance by ``commit_m``; each new window's first ``continuity + 1`` coefficients per axis
 are fixed to continue the previous deviation (value and ``continuity`` derivatives).
