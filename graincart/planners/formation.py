@@ -539,8 +539,6 @@ class CasadiSolver:
         if prob.lam_g0 is not None:  # collision rows start from 0: their pairs are re-picked
             m = 1 + len(_G_ORDER)
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
-        else:  # the epigraph rows share the objective's unit multiplier: the first QP then
-            lam[0, :n] = 1.0 / n  # has a positive definite Hessian, not an unbounded LP
         p = np.concatenate([np.ravel(q) for q in params])
         with _quiet_stdout():
             sol = solver(x0=np.append(prob.x0, z0), p=p, ubg=ubg, lbg=-np.inf, lam_g0=lam.ravel())
