@@ -32,6 +32,7 @@ BUILTIN = (
     "gnss-30cm",
     "actuation-delay",
     "wheel-slip",
+    "off-axle-hitch",
 )
 
 
@@ -42,6 +43,7 @@ def test_registry_holds_the_named_scenarios():
         assert scenario.description
     assert SCENARIOS["gnss-30cm"].env_kwargs["gnss_noise"] == 0.3
     assert SCENARIOS["lab-robots"].env_kwargs["preset"] == "lab"
+    assert SCENARIOS["off-axle-hitch"].env_kwargs["mount"] == "off_axle"
 
 
 def test_real_track_scenarios_only_with_the_data():

@@ -136,6 +136,12 @@ def _builtin_scenarios() -> list[Scenario]:
             "finishing pass with traction and side friction 30 % lower",
             {**paper, "wheel_slip": 0.3},
         ),
+        Scenario(
+            "off-axle-hitch",
+            1,
+            "finishing pass, the cart hitched 0.5 m behind the tractor axle (fig. 1c/d)",
+            {**paper, "mount": "off_axle"},
+        ),
     ]
     if MONTANA_2014.is_file():
         scenarios += [
