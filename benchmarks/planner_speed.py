@@ -69,6 +69,11 @@ def casadi_stats(solver: FM.CasadiSolver) -> dict:
     return dict(solver.last.stats())
 
 
+def built_nlps(solver: FM.CasadiSolver) -> dict:
+    """The NLPs ``solver`` has built: {(fixed coefficients, sample slots): Function}."""
+    return solver._solvers
+
+
 # --
 
 ORDER = 4
@@ -98,6 +103,7 @@ class Run:
     first_s: float = float("nan")  # construction + first solve of the first window
     stats: list[dict] = field(default_factory=list)  # CasADi stats of every timed NLP call
     nlp_calls: list[tuple[float, float]] = field(default_factory=list)  # (wall, CPU) [s]
+    instructions: dict = field(default_factory=dict)  # CasADi: SX instructions per sample slot
 
     def pooled(self, attr: str, windows) -> list[float]:
         data = getattr(self, attr)
@@ -228,6 +234,11 @@ def measure(
             run.nlp_calls += [(c[0], c[1]) for c in calls]
             run.stats += [c[2] for c in calls if c[2] is not None]
             bar.update()
+    if kind == "casadi":  # the largest NLP built: its functions' size per sample slot
+        (_, slots), nlp = max(built_nlps(solver.inner).items(), key=lambda kv: kv[0][1])
+        run.instructions = {"slots": slots}
+        for name in ("fg", "jac_fg", "hess_l"):
+            run.instructions[name] = nlp.get_function(f"nlp_{name}").n_instructions() / slots
     return run
 
 
@@ -287,6 +298,7 @@ def profile(run: Run) -> dict:
         "nlp_solves": len(run.nlp_calls) / n,
         "window_wall_s": window_wall,
         "window_cpu_s": window_cpu,
+        "instructions_per_slot": run.instructions,
     }
 
 
@@ -416,6 +428,12 @@ def print_profile(rows: list[dict]) -> None:
                 f"{_fmt_s(v['proc_s']):>10} {100 * v['proc_s'] / cpu:5.1f}% {v['calls']:6.1f}"
             )
         print(f"  {'total (window solve)':30s} {_fmt_s(wall):>10} {'':6s} {_fmt_s(cpu):>10}")
+        size = prof["instructions_per_slot"]
+        print(
+            f"  SX instructions per sample slot (NLP of {size['slots']} slots): constraints "
+            f"{size['fg']:.0f}, their Jacobian {size['jac_fg']:.0f}, Lagrangian Hessian "
+            f"{size['hess_l']:.0f}"
+        )
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
