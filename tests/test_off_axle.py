@@ -172,3 +172,9 @@ def test_receding_windows_keep_the_tractor_heading_nearly_continuous():
     for w in plan.windows[1:]:
         left, right = plan.tractor_heading(np.array([w.sigma0 - 1e-9, w.sigma0 + 1e-9]))
         assert abs(left - right) < 1e-4, (w.sigma0, left - right)
+
+
+def test_samples_too_far_apart_for_the_heading_rule_are_refused(window):
+    """20 samples over 100 m are 5.3 m apart, more than 8 b: a clear error, not a bad plan."""
+    with pytest.raises(FM.PlannerError, match=r"n_points=20 .* n_points >= 27 "):
+        FM.plan_formation(window, VEHICLES, config=FM.PlannerConfig(n_points=20))

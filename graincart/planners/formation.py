@@ -853,6 +853,8 @@ def plan_formation(
         raise PlannerError(f"trajectory {trajectory.name!r} does not move (length 0 m)")
     window = min(config.window_m or (s_end - s_start), s_end - s_start)
     commit = config.commit_m or (window / 2 if config.window_m else window)
+    if vehicles.mount == "off_axle":
+        _check_heading_step(min(1.25 * window, s_end - s_start), vehicles.hitch_offset, config)
     solver = SOLVERS[config.solver](vehicles, offset, config)
     nc = config.n_coeffs
     windows: list[Window] = []
@@ -900,6 +902,24 @@ def plan_formation(
         violations=tuple(violations),
         solve_time_s=t_total,
     )
+
+
+MAX_HEADING_STEP = 8.0
+"""Off-axle hitch: most sample spacing, in hitch offsets b, of the heading ODE's rule (its
+error against an adaptive solver on the default path: 1e-5 rad at 2 b, 5e-4 rad at 8 b;
+near 15 b its Newton steps jump to a wrong root)."""
+
+
+def _check_heading_step(longest_m: float, b: float, config: PlannerConfig) -> None:
+    step = longest_m / (config.n_points - 1)
+    if step > MAX_HEADING_STEP * b:
+        need = math.ceil(longest_m / (MAX_HEADING_STEP * b)) + 1
+        raise PlannerError(
+            f"mount='off_axle': PlannerConfig.n_points={config.n_points} puts the samples of a "
+            f"{longest_m:.1f} m window {step:.3g} m apart, more than {MAX_HEADING_STEP:g} x the "
+            f"hitch offset b = {b:g} m that the tractor heading's rule allows: use n_points >= "
+            f"{need} or a shorter window_m"
+        )
 
 
 def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, rounds: int = 4):
