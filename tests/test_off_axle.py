@@ -49,7 +49,7 @@ def _hitch(samples, coeffs=None):
 
 
 def test_sample_headings_match_an_adaptive_ode_solver():
-    """At 2 b and 1 b per step, on the 100 m around the default path's second corner,
+    """At 2 b, 1 b and 8 b per step, on the 100 m around the default path's second corner,
     against solve_ivp (rtol 1e-11) from the same terminal heading; the error is largest near
     the end, where the terminal guess acts."""
     traj, b = default_trajectory(), VEHICLES.hitch_offset
@@ -59,7 +59,7 @@ def test_sample_headings_match_an_adaptive_ode_solver():
         return _hitch(FM.WindowSamples(sigma, sigma, 1.0, jet))
 
     exact = None
-    for n, far, near in ((100, 5e-5, 1e-5), (200, 2e-6, 1e-6)):
+    for n, far, near in ((100, 5e-5, 1e-5), (200, 2e-6, 1e-6), (26, 1e-3, 1e-3)):
         samples = _samples(traj, n, start_m=200.0)
         step = samples.length / (n - 1)
         theta = F.off_axle_headings(_hitch(samples), step, b)

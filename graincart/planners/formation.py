@@ -906,8 +906,8 @@ def plan_formation(
 
 MAX_HEADING_STEP = 8.0
 """Off-axle hitch: most sample spacing, in hitch offsets b, of the heading ODE's rule (its
-error against an adaptive solver on the default path: 1e-5 rad at 2 b, 5e-4 rad at 8 b;
-near 15 b its Newton steps jump to a wrong root)."""
+error against an adaptive solver on the default path is within 5e-5 rad at 2 b and 1e-3 rad
+at 8 b, tests/test_off_axle.py; wider, its Newton steps can land on a wrong root)."""
 
 
 def _check_heading_step(longest_m: float, b: float, config: PlannerConfig) -> None:
