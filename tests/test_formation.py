@@ -1,5 +1,6 @@
 """Formation planner (eq. 13): nominal collides, optimised satisfies every constraint,
-CasADi and SLSQP agree, infeasibility is reported with where and why."""
+CasADi and SLSQP agree (kingpin and off-axle hitch), infeasibility is reported with where
+and why."""
 
 from __future__ import annotations
 
@@ -13,22 +14,10 @@ from graincart.planners import formation as FM
 from graincart.vehicles import VehicleError, full_scale
 
 
-@pytest.fixture(scope="module")
-def window():
-    """100 m of the default finishing pass (its start, where the nominal plan collides)."""
-    traj = default_trajectory()
-    s0 = float(traj.sigma(traj.t_start)[0])
-    t1 = float(np.interp(s0 + 100.0, traj.sigma(traj.sample_times(2000)), traj.sample_times(2000)))
-    return traj.window(traj.t_start, t1)
-
-
-@pytest.fixture(scope="module")
-def plans(window):
-    vs = full_scale()
-    return {
-        name: FM.plan_formation(window, vs, config=FM.PlannerConfig(solver=name))
-        for name in ("casadi", "slsqp")
-    }
+@pytest.fixture(scope="module", params=["kingpin", "off_axle"])
+def plans(request, window_plan):
+    """CasADi and SLSQP plans of the 100 m window, for both hitch mounts (fig. 1)."""
+    return {name: window_plan(request.param, name) for name in ("casadi", "slsqp")}
 
 
 def test_nominal_collides_and_optimised_does_not(plans, window):
@@ -56,7 +45,7 @@ def test_every_constraint_holds_at_every_sample(plans, window):
 
 def test_casadi_and_slsqp_agree_on_the_optimum(plans):
     a, b = plans["casadi"].windows[0], plans["slsqp"].windows[0]
-    assert a.objective == pytest.approx(b.objective, rel=1e-4)
+    assert a.objective == pytest.approx(b.objective, rel=1e-6)
     np.testing.assert_allclose(a.coeffs, b.coeffs, atol=2e-3)
 
 

@@ -1,6 +1,6 @@
 """Formation planning with an off-axle hitch (fig. 1c/d): the tractor heading solves the
-hitch ODE on the window's samples, the plan drives the kinematic model it claims, and CasADi
-and SLSQP reach the same optimum."""
+hitch ODE on the window's samples and the plan drives the kinematic model it claims (the
+constraint checks and CasADi = SLSQP run for both mounts in test_formation.py)."""
 
 from __future__ import annotations
 
@@ -16,25 +16,7 @@ from graincart.planners import formation as FM
 from graincart.vehicles import full_scale
 
 VEHICLES = full_scale(mount="off_axle")
-KINGPIN = full_scale(mount="kingpin")
 OFFSET = tuple(float(v) for v in VEHICLES.nominal_offset())
-
-
-@pytest.fixture(scope="module")
-def window():
-    """100 m of the default finishing pass (its start, where the nominal plan collides)."""
-    traj = default_trajectory()
-    s0 = float(traj.sigma(traj.t_start)[0])
-    grid = traj.sample_times(2000)
-    return traj.window(traj.t_start, float(np.interp(s0 + 100.0, traj.sigma(grid), grid)))
-
-
-@pytest.fixture(scope="module")
-def plans(window):
-    return {
-        name: FM.plan_formation(window, VEHICLES, config=FM.PlannerConfig(solver=name))
-        for name in ("casadi", "slsqp")
-    }
 
 
 def _samples(traj, n=100, start_m=0.0, length_m=100.0):
@@ -45,7 +27,7 @@ def _samples(traj, n=100, start_m=0.0, length_m=100.0):
 def _hitch(samples, coeffs=None):
     """Hitch-point jet (order 2) at the samples; it does not depend on the mount."""
     coeffs = np.zeros(10) if coeffs is None else coeffs
-    return FM._formation_jets(coeffs, samples, KINGPIN, OFFSET)["hitch"]
+    return FM._hitch_jets(coeffs, samples, VEHICLES, OFFSET)["hitch"]
 
 
 def test_sample_headings_match_an_adaptive_ode_solver():
@@ -105,39 +87,21 @@ def test_heading_gradient_matches_finite_differences():
     np.testing.assert_allclose(gradient, fd, atol=1e-7)
 
 
-def test_nominal_collides_and_the_plan_holds_every_constraint(plans, window):
-    plan = plans["casadi"]
+def test_the_plan_keeps_its_sample_headings_and_its_own_optimum(window_plan):
+    """The constraint and CasADi = SLSQP checks run for this mount in test_formation.py."""
+    plan, kingpin = window_plan("off_axle"), window_plan("kingpin")
     assert plan.feasible, [str(v) for v in plan.violations]
-    t = window.sample_times(500)  # five times denser than the optimiser's samples
-    assert len(plan.collision_times(t, nominal=True)) > 0
-    assert len(plan.collision_times(t)) == 0
-    s = plan.states(t)
-    assert np.abs(s.tractor.steer).max() <= VEHICLES.tractor.max_steer
-    assert np.abs(s.hitch).max() <= VEHICLES.max_hitch
-    spout_gap = np.linalg.norm(s.spout - s.bin_center, axis=1)
-    assert spout_gap.max() <= VEHICLES.cart.spout_radius + 1e-6
     heading = plan.windows[0].tractor_heading
     assert heading is not None and heading.shape == (plan.config.n_points,)
+    # The hitch offset moves the tractor 0.5 m: a different geometry, a different optimum.
+    assert abs(kingpin.windows[0].objective - plan.windows[0].objective) > 1e-3
 
 
-def test_casadi_and_slsqp_agree_on_the_optimum(plans):
-    a, b = plans["casadi"].windows[0], plans["slsqp"].windows[0]
-    assert a.objective == pytest.approx(b.objective, rel=1e-6)
-    np.testing.assert_allclose(a.coeffs, b.coeffs, atol=2e-3)
-
-
-def test_off_axle_optimum_differs_from_kingpin(plans, window):
-    """The hitch offset moves the tractor 0.5 m: a different geometry, a different optimum."""
-    kingpin = FM.plan_formation(window, KINGPIN)
-    assert kingpin.feasible
-    assert abs(kingpin.windows[0].objective - plans["casadi"].windows[0].objective) > 1e-3
-
-
-def test_integrating_the_plan_inputs_recovers_its_cart(plans, window):
+def test_integrating_the_plan_inputs_recovers_its_cart(window_plan, window):
     """Tractor speed and yaw rate from the plan drive the off-axle kinematics (tractor
     unicycle, hitch b behind its axle, cart axle l behind the hitch); the integrated cart
     axle follows the plan's within 1 mm over 100 m (the ODE rule's error, not the model's)."""
-    plan, b, l = plans["casadi"], VEHICLES.hitch_offset, VEHICLES.cart.hitch_length
+    plan, b, l = window_plan("off_axle"), VEHICLES.hitch_offset, VEHICLES.cart.hitch_length
     t = window.sample_times(300)
     s = plan.states(t)
 

@@ -139,7 +139,7 @@ def _builtin_scenarios() -> list[Scenario]:
         Scenario(
             "off-axle-hitch",
             1,
-            "finishing pass, the cart hitched 0.5 m behind the tractor axle (fig. 1c/d)",
+            "finishing pass, the cart hitched behind the tractor axle (off-axle mount, fig. 1c/d)",
             {**paper, "mount": "off_axle"},
         ),
     ]

@@ -193,14 +193,14 @@ def off_axle_tractor(hitch: J.PlanarJet, theta, b: float) -> J.PlanarJet:
     solves the hitch ODE (numeric or symbolic); of the hitch jet's order."""
     hx, hy = hitch
     c, s = J.cos(theta), J.sin(theta)
-    w = off_axle_rates(theta, hitch, b) + [None, None]
+    w = off_axle_rates(theta, hitch, b)
     # e_p^(k) = ge_k e + gn_k n with e = (c, s), n = (-s, c): e_p' = w1 n,
     # e_p'' = w2 n - w1^2 e, e_p''' = (w3 - w1^3) n - 3 w1 w2 e.
     ge, gn = [1.0, 0.0], [0.0, w[0]]
-    if w[1] is not None:
+    if len(w) > 1:
         ge.append(-(w[0] ** 2))
         gn.append(w[1])
-    if w[2] is not None:
+    if len(w) > 2:
         ge.append(-3.0 * w[0] * w[1])
         gn.append(w[2] - w[0] ** 3)
     return (
@@ -260,7 +260,7 @@ def off_axle_headings(hitch: J.PlanarJet, step: float, b: float) -> np.ndarray:
         )
     theta[-1] = math.atan2(hy[-1, 1], hx[-1, 1]) + math.asin(ratio)
 
-    def rates(th, k):  # w1, w2 and their theta-derivatives at sample k
+    def rates(th, k):  # off_axle_rates in scalar math (speed), with the theta-derivatives
         c, s = math.cos(th), math.sin(th)
         al1, al2 = c * hx[k, 1] + s * hy[k, 1], c * hx[k, 2] + s * hy[k, 2]
         ac1, ac2 = c * hy[k, 1] - s * hx[k, 1], c * hy[k, 2] - s * hx[k, 2]

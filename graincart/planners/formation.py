@@ -52,6 +52,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from math import comb
 from typing import Literal
 
@@ -185,10 +186,10 @@ def formation_terms(
     return _terms(chain, samples, vehicles, min_progress, slots)
 
 
-def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset, theta=None):
-    """dev^2 and the jets of the formation for ``coeffs``: cart (order 3), hitch point and
-    tractor (order 2), the unit tangents of combine ``e_c``, cart ``e_t`` and tractor ``e_p``
-    (order 1), and ``theta``, the off-axle tractor headings (None for a kingpin)."""
+def _hitch_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> dict:
+    """dev^2 and the jets for ``coeffs`` up to the hitch point: cart (order 3), hitch
+    (order 2, the tractor axle of a kingpin), the unit tangents of combine ``e_c`` and cart
+    ``e_t``. The hitch point does not depend on the mount."""
     n1 = len(coeffs) // 2
     dx, dy = offset
     qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=3)
@@ -198,23 +199,20 @@ def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset
     qy[0] = qy[0] + dy
     cart, e_c = F.cart_from_leader(samples.combine, qx, qy)  # order 3
     hitch, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)  # order 2
-    tractor = hitch
+    return {"dev_sq": dev_sq, "cart": cart, "e_c": e_c, "hitch": hitch, "e_t": e_t}
+
+
+def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset, theta=None):
+    """:func:`_hitch_jets` and the tractor: its jet (order 2), unit tangent ``e_p``
+    (order 1) and ``theta``, the off-axle headings (None for a kingpin)."""
+    chain = _hitch_jets(coeffs, samples, vehicles, offset)
+    tractor = chain["hitch"]
     if vehicles.mount == "off_axle":
         b = vehicles.hitch_offset
         if theta is None:
-            theta = F.off_axle_headings(hitch, _sample_step(samples), b)
-        tractor = F.off_axle_tractor(hitch, theta, b)  # order 2
-    e_p = J.unit_tangent(tractor)  # order 1
-    return {
-        "dev_sq": dev_sq,
-        "cart": cart,
-        "e_c": e_c,
-        "hitch": hitch,
-        "tractor": tractor,
-        "e_t": e_t,
-        "e_p": e_p,
-        "theta": theta,
-    }
+            theta = F.off_axle_headings(tractor, _sample_step(samples), b)
+        tractor = F.off_axle_tractor(tractor, theta, b)  # order 2
+    return {**chain, "tractor": tractor, "e_p": J.unit_tangent(tractor), "theta": theta}
 
 
 def _sample_step(samples: WindowSamples) -> float:
@@ -385,7 +383,7 @@ class _Problem:
     window: WindowSamples | None = None  # off-axle: every sample (its heading ODE needs all)
     subset: np.ndarray | None = None  # off-axle: indices of ``samples`` in ``window``
     theta0: np.ndarray | None = None  # off-axle: the headings at x0, every sample [rad]
-    theta_model: tuple | None = None  # CasADi, off-axle: (theta0, G, x0) used (by solve)
+    theta_gradient: np.ndarray | None = None  # CasADi, off-axle: d theta0 / d x0 (by solve)
 
 
 def _split(x_free, fixed, n_coeffs):
@@ -497,7 +495,7 @@ class CasadiSolver:
             coeffs = _split(
                 x, fix[:, :n_fixed] if n_fixed else np.zeros((2, 0)), self.config.n_coeffs
             )
-            hitch = _formation_jets(coeffs, samples, self.vehicles, self.offset, th)["hitch"]
+            hitch = _hitch_jets(coeffs, samples, self.vehicles, self.offset)["hitch"]
             b = self.vehicles.hitch_offset
             end = tuple([d[n - 1] for d in axis] for axis in hitch)
             r = ca.vertcat(
@@ -528,7 +526,7 @@ class CasadiSolver:
             gradient = self.heading_gradient(prob.window, prob.fixed, prob.x0, prob.theta0)
             rows = prob.subset[pad]
             params += [prob.theta0[rows], gradient[rows].ravel(order="F"), prob.x0]
-            prob.theta_model = (prob.theta0, gradient, prob.x0)
+            prob.theta_gradient = gradient
         fixed = prob.fixed if n_fixed else np.zeros((2, 1))
         slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
         params += [fixed.ravel(order="F"), [prob.samples.length], slot.ravel(order="F")]
@@ -766,12 +764,24 @@ class FormationPlan:
         sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
         idx = np.searchsorted([w.sigma0 for w in self.windows[1:]], sigma, side="right")
         out = np.empty_like(sigma)
-        for i, w in enumerate(self.windows):
+        for i, nodes in enumerate(self._heading_nodes):
             m = idx == i
             if m.any():
-                out[m] = _window_heading(
-                    w, self.trajectory, self.vehicles, self.offset, self.config, sigma[m]
-                )
+                out[m] = F.hermite_heading(*nodes, sigma[m])
+        return out
+
+    @cached_property
+    def _heading_nodes(self) -> list[tuple]:
+        """Off-axle: per window, its sample sigmas [m], headings [rad] and their first two
+        derivatives along the hitch ODE (what :meth:`tractor_heading` interpolates)."""
+        out = []
+        for w in self.windows:
+            samples = WindowSamples.from_trajectory(
+                self.trajectory, w.sigma0, w.sigma1, self.config.n_points
+            )
+            hitch = _hitch_jets(w.coeffs, samples, self.vehicles, self.offset)["hitch"]
+            rates = F.off_axle_rates(w.tractor_heading, hitch, self.vehicles.hitch_offset)
+            out.append((samples.sigma, w.tractor_heading, *rates[:2]))
         return out
 
     def _nominal_heading(self, sigma) -> np.ndarray:
@@ -810,18 +820,7 @@ def _nominal_hitch(plan: FormationPlan, sigma: np.ndarray) -> J.PlanarJet:
         sigma, sigma, 1.0, J.from_stack(plan.trajectory.path_derivatives(sigma, order=4))
     )
     zero = np.zeros(2 * plan.config.n_coeffs)
-    kingpin = replace(plan.vehicles, mount="kingpin")
-    return _formation_jets(zero, samples, kingpin, plan.offset)["hitch"]
-
-
-def _window_heading(window: Window, traj: Trajectory, vehicles, offset, config, sigma):
-    """Off-axle tractor heading [rad] at ``sigma`` in ``window``: its headings at the
-    samples, interpolated by quintic Hermite with the ODE's first two derivatives."""
-    samples = WindowSamples.from_trajectory(traj, window.sigma0, window.sigma1, config.n_points)
-    theta = window.tractor_heading
-    hitch = _formation_jets(window.coeffs, samples, vehicles, offset, theta)["hitch"]
-    w1, w2 = F.off_axle_rates(theta, hitch, vehicles.hitch_offset)[:2]
-    return F.hermite_heading(samples.sigma, theta, w1, w2, sigma)
+    return _hitch_jets(zero, samples, plan.vehicles, plan.offset)["hitch"]
 
 
 def _time_of_sigma(traj: Trajectory, sigma: np.ndarray) -> np.ndarray:
@@ -854,7 +853,8 @@ def plan_formation(
     window = min(config.window_m or (s_end - s_start), s_end - s_start)
     commit = config.commit_m or (window / 2 if config.window_m else window)
     if vehicles.mount == "off_axle":
-        _check_heading_step(min(1.25 * window, s_end - s_start), vehicles.hitch_offset, config)
+        longest = min((1.0 + FOLD) * window, s_end - s_start)
+        _check_heading_step(longest, vehicles.hitch_offset, config)
     solver = SOLVERS[config.solver](vehicles, offset, config)
     nc = config.n_coeffs
     windows: list[Window] = []
@@ -862,7 +862,7 @@ def plan_formation(
     s0, prev, t_total = s_start, None, 0.0
     while True:
         s1 = min(s0 + window, s_end)
-        if s_end - s1 < 0.25 * window:  # fold a short remainder into this window
+        if s_end - s1 < FOLD * window:  # fold a short remainder into this window
             s1 = s_end
         samples = WindowSamples.from_trajectory(trajectory, s0, s1, config.n_points)
         times = _time_of_sigma(trajectory, samples.sigma)
@@ -904,6 +904,7 @@ def plan_formation(
     )
 
 
+FOLD = 0.25  # a remainder shorter than this many windows joins the last window
 MAX_HEADING_STEP = 8.0
 """Off-axle hitch: most sample spacing, in hitch offsets b, of the heading ODE's rule (its
 error against an adaptive solver on the default path is within 5e-5 rad at 2 b and 1e-3 rad
@@ -931,8 +932,10 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     outgrows the slots, or a failed solve on it, falls back to every sample.
     """
     nc = config.n_coeffs
-    start = _evaluate(_split(x0, fixed, nc), samples, vehicles, offset, config)
-    terms, gaps, pairs, theta = start
+    terms, gaps, pairs, theta_x0 = _evaluate(
+        _split(x0, fixed, nc), samples, vehicles, offset, config
+    )
+    theta = theta_x0
     worst = gaps  # smallest clearance of each pair over the iterates: picks the slots
     k = config.sample_slots if config.solver == "casadi" else None
     subset = None
@@ -962,13 +965,12 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
         coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
         terms, gaps, _, theta = _evaluate(coeffs, samples, vehicles, offset, config)
         worst = np.minimum(worst, gaps)
-        if _heading_drift(prob, x, theta) > HEADING_TOL and linear_rounds < LINEAR_ROUNDS:
-            linear_rounds += 1  # re-solve on the headings' model at the solution
-            if subset is not None:
-                z, lam = objective, prob.lam_g
-            continue
         if subset is not None:
             z, lam = objective, prob.lam_g
+        if _heading_drift(prob, x, theta) > HEADING_TOL and linear_rounds < LINEAR_ROUNDS:
+            linear_rounds += 1  # re-solve on the headings' model at the solution
+            continue
+        if subset is not None:
             missed = _peaks(_excess(terms, objective, gaps, vehicles), subset)
             if len(subset) + len(missed) > k:  # keep the samples with an active row
                 keep = np.flatnonzero(np.abs(lam).max(axis=0) > 0.0)
@@ -979,7 +981,7 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
                 or len(subset) + len(missed) > k
                 or (missed.size and screen_rounds >= SCREEN_ROUNDS)
             ):
-                subset, x, z, lam, pair_rounds, theta = None, x0, None, None, 0, start[3]
+                subset, x, z, lam, pair_rounds, theta = None, x0, None, None, 0, theta_x0
                 continue
             if missed.size:
                 subset = np.concatenate([subset, missed])
@@ -992,7 +994,7 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     if status != "Solve_Succeeded":
         bad = [replace(v, solver_status=status) for v in bad]
     window = Window(
-        samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0, None, theta
+        samples.sigma[0], samples.sigma[-1], coeffs, objective, status, 0.0, tractor_heading=theta
     )
     return window, bad
 
@@ -1004,10 +1006,10 @@ LINEAR_ROUNDS = 20  # off-axle: most re-solves on a new model of the headings pe
 def _heading_drift(prob: _Problem, x, theta) -> float:
     """Largest gap [rad] between the headings' first-order model the NLP used and the ODE's
     headings ``theta`` at its solution ``x`` (0 without a model)."""
-    if prob.theta_model is None:
+    if prob.theta_gradient is None:
         return 0.0
-    at, gradient, x_at = prob.theta_model
-    return float(np.abs(at + gradient @ (x - x_at) - theta).max())
+    model = prob.theta0 + prob.theta_gradient @ (x - prob.x0)
+    return float(np.abs(model - theta).max())
 
 
 SCREEN_SPREAD = 8  # samples spread evenly over the window in the first screened subset
