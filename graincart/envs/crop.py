@@ -115,6 +115,13 @@ class CropGrid:
         on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         return np.where(on, iy * nx + ix, -1)
 
+    def clear(self, points: np.ndarray) -> bool:
+        """Whether every point (k, 2) [m] is on the grid, off standing crop and off holes."""
+        cells = self._cells(np.asarray(points, float))
+        if (cells < 0).any():
+            return False
+        return not (self._standing[cells].any() or self.blocked.ravel()[cells].any())
+
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:
         """Cut the cells under a cutter bar ``front`` metres ahead of a combine pose, ``2 *
         half_width`` wide, as it moves from ``pose0`` to ``pose1`` (x, y, theta); returns

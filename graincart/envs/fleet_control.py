@@ -38,6 +38,8 @@ from graincart.envs.world import World, wrap_angle
 from graincart.planners.tracking import SamsonGains, samson_control
 
 DISPATCHERS = ("heuristic", "optimising")
+MOVING_M_S = 0.3
+"""A cart slower than this [m/s] stands: others route round it instead of waiting."""
 
 
 @dataclass(frozen=True)
@@ -45,9 +47,11 @@ class FleetConfig:
     """Settings of the fleet baseline (units in the names)."""
 
     call_fill: float = 0.6
+    hold_fill: float = 0.8
+    full_fill: float = 0.97
     cruise_speed_m_s: float = 6.0
     grid_cell_m: float = 1.0
-    clearance_m: float = 0.3
+    clearance_m: float = 1.5
     combine_keepout_m: float = 9.0
     approach_m: float = 20.0
     lookahead_m: float = 5.0
@@ -71,7 +75,6 @@ class FleetConfig:
     turn_rad: float = 0.35
     straight_s: float = 25.0
     peel_s: float = 12.0
-    peel_out_m: float = 10.0
 
 
 def c_cap(world: World) -> float:
@@ -160,10 +163,11 @@ class CartRoutes:
     def _centre(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return np.c_[self.crop.x0 + (j + 0.5) * self.cell, self.crop.y0 + (i + 0.5) * self.cell]
 
-    def path(self, start, goal, combines, carts=()) -> np.ndarray:
+    def path(self, start, goal, combines, carts=(), heading=None) -> np.ndarray:
         """(k, 2) polyline [m] from ``start`` to ``goal`` over free cells (see
-        :meth:`free`; both snapped to the nearest free cell); RouteError if none connects
-        them."""
+        :meth:`free`; both snapped to the nearest free cell), leaving forwards if
+        ``heading`` [rad] is given (the cells within ``turn_radius_m`` behind the start are
+        closed); RouteError if none connects them."""
         si, sj = self._index(start)
         gi, gj = self._index(goal)
         pad = math.ceil(self.config.window_pad_m / self.cell)
@@ -174,7 +178,8 @@ class CartRoutes:
             min(self.nx, max(sj, gj) + pad + 1),
         )
         for box_ in (window, (0, self.ny, 0, self.nx)):
-            cells = self._search(box_, (si, sj), (gi, gj), combines, carts)
+            behind = None if heading is None else (start, heading)
+            cells = self._search(box_, (si, sj), (gi, gj), combines, carts, behind)
             if cells is not None:
                 pts = self._centre(*cells)
                 return np.vstack(
@@ -185,11 +190,22 @@ class CartRoutes:
             f"({goal[0]:.0f}, {goal[1]:.0f}) m"
         )
 
-    def _search(self, window, start, goal, combines, carts):
+    def _search(self, window, start, goal, combines, carts, behind=None):
         """(i, j) cell arrays of the shortest path inside ``window`` (start and goal
-        snapped to its nearest free cells), or None."""
+        snapped to its nearest free cells; where a rig at ``behind`` = ((x, y), heading)
+        cannot drive forwards closed: behind it and its turning circles), or None."""
         i0, i1, j0, j1 = window
         free = self.free(combines, carts, window)
+        if behind is not None:
+            (x, y), th = behind
+            ii, jj = np.mgrid[i0:i1, j0:j1]
+            centre = self._centre(ii.ravel(), jj.ravel())
+            dx, dy = centre[:, 0] - x, centre[:, 1] - y
+            r, cs, sn = self.config.turn_radius_m, math.cos(th), math.sin(th)
+            back = (np.hypot(dx, dy) < r) & (dx * cs + dy * sn < -self.cell)
+            for side in (-1.0, 1.0):  # the turning circles: a forward rig cannot get there
+                back |= np.hypot(dx + side * r * sn, dy - side * r * cs) < 0.8 * r
+            free = free & ~back.reshape(free.shape)
         if not free.any():
             return None
         ny, nx = free.shape
@@ -254,6 +270,11 @@ class FleetController:
         self.calls: dict[int, float] = {}
         self._intake = [(0.0, 0.0)] * len(world.combines)
         self.route_failures = 0
+        self.blocked_calls = 0
+        self._wait_check = [(-math.inf, False)] * len(world.combines)
+        self.waiting = [False] * len(world.combines)
+        """Combines stopped to wait for a cart where one can reach them."""
+        """Rendezvous plans that found no clear slot on the combine's way ahead."""
         self.stop_s = [0.0] * len(world.combines)
         """Time each combine stood, held by the controller for an unload before a turn [s]."""
 
@@ -270,12 +291,19 @@ class FleetController:
             flee = self._flee(j)
             if flee is not None:
                 commands[j] = flee
-            elif v > 0.0 and self._must_yield(j):
+            elif v > 0.0 and (self._must_yield(j) or self._standing_in_way(j)):
                 commands[j] = (0.0, turn)
         scales = [1.0] * len(w.combines)
+        served = set()
         for plan, unit in zip(self.plans, w.carts, strict=True):
-            if plan.hold and unit.state == "unloading":
-                scales[plan.combine] = 0.0
+            if unit.state == "unloading":
+                served.add(plan.combine)
+                if plan.hold:
+                    scales[plan.combine] = 0.0
+        for i, c in enumerate(w.combines):
+            self.waiting[i] = i not in served and c.state != "done" and self._must_wait(i)
+            if self.waiting[i]:
+                scales[i] = 0.0  # wait for a cart where one can reach the auger
         for i, c in enumerate(w.combines):
             if scales[i] == 0.0 and c.state != "done" and not c.held:
                 self.stop_s[i] += w.control_dt
@@ -317,13 +345,34 @@ class FleetController:
         return False
 
     def _must_yield(self, j: int) -> bool:
-        """Cart j stops for another cart in front of it (of two that face each other, the
-        higher index stops)."""
-        reach = self.config.yield_m
+        """Cart j stops for a moving cart in front of it (of two that face each other, the
+        higher index stops); routes go round standing ones."""
+        reach, carts = self.config.yield_m, self.world.carts
         return any(
-            k != j and self._ahead(j, k, reach) and not (j < k and self._ahead(k, j, reach))
-            for k in range(len(self.world.carts))
+            k != j
+            and math.hypot(*carts[k].tr[3:5]) > MOVING_M_S
+            and self._ahead(j, k, reach)
+            and not (j < k and self._ahead(k, j, reach))
+            for k in range(len(carts))
         )
+
+    def _standing_in_way(self, j: int) -> bool:
+        """Whether a standing cart's tractor or cart is within ``wait_out_m`` + 3 m ahead of
+        tractor j, in its lane; if so cart j's route is planned again (round it, every 3 s)."""
+        w, plan = self.world, self.plans[j]
+        x, y, th = w.carts[j].tr[:3]
+        cs, sn = math.cos(th), math.sin(th)
+        reach = self.config.wait_out_m + 3.0 + w.vehicles.tractor.body_front
+        for k, other in enumerate(w.carts):
+            if k == j or math.hypot(*other.tr[3:5]) > MOVING_M_S:
+                continue
+            for px, py in (other.tr[:2], other.ka[:2]):
+                a, b = cs * (px - x) + sn * (py - y), -sn * (px - x) + cs * (py - y)
+                if 0.0 < a < reach and abs(b) < 4.5:
+                    if plan.goal is not None and w.time_s - plan.planned_at > 3.0:
+                        self._plan(j, plan.goal)
+                    return True
+        return False
 
     def done(self) -> bool:
         """Every combine at its route end with an empty tank."""
@@ -349,9 +398,11 @@ class FleetController:
                 continue
             if self.dispatcher != "optimising":
                 calling = c.tank_kg >= self.config.call_fill * cap or c.state == "done"
+                calling = calling or self.waiting[i]
             else:
                 full_in = (cap - c.tank_kg) / rate if rate > 0 else math.inf
                 calling = full_in <= self.config.horizon_s or c.state == "done" or c.held
+                calling = calling or self.waiting[i]
             if calling:
                 self.calls.setdefault(i, w.time_s)
             else:
@@ -444,7 +495,7 @@ class FleetController:
             xy for k, u in enumerate(self.world.carts) if k != j for xy in (u.tr[:2], u.ka[:2])
         ]
         try:
-            plan.path = self.routes.path(unit.tr[:2], goal[:2], combines, others)
+            plan.path = self.routes.path(unit.tr[:2], goal[:2], combines, others, unit.tr[2])
         except RouteError as err:
             self.route_failures += 1
             self.last_route_error = str(err)
@@ -472,19 +523,87 @@ class FleetController:
         ahead = dx + v.cart.hitch_length + v.hitch_offset
         return (xc + cs * ahead - sn * dy, yc + sn * ahead + cs * dy, tc)
 
-    def _straight_tau(self, c, tau: float) -> float:
-        """The first track time from ``tau`` (5 s steps, within the route) where the
-        combine runs straight for ``straight_s`` after and ``lead_in_m`` before."""
+    def _slot_wheels(self, pose, fill: float) -> np.ndarray:
+        """(k, 2) wheel points [m] of a tractor-cart in the slot beside a combine ``pose``,
+        for the bin's front and back fill positions, those ahead of the header or out of
+        the combine's own strip only (the rest is cut before the cart gets there)."""
+        v, (dx, dy) = self.world.vehicles, self.world.offset
+        half_k = 0.5 * v.cart.body_width
+        half_t = 0.5 * v.tractor.track + 0.5
+        pts = []
+        for shift in (-0.3 * v.cart.bin_length, 0.3 * v.cart.bin_length):
+            xk = dx + shift
+            xt = xk + v.cart.hitch_length + v.hitch_offset
+            for x, half in ((xk, half_k), (xt, half_t), (xt + v.tractor.wheelbase, half_t)):
+                pts += [(x, dy - half), (x, dy + half)]
+        local = np.array(pts)
+        cut = (np.abs(local[:, 1]) < 0.5 * v.combine.header_width) & (
+            local[:, 0] < v.combine.header_front
+        )
+        local = local[~cut]
+        xc, yc, tc = pose
+        cs, sn = math.cos(tc), math.sin(tc)
+        return np.c_[xc + cs * local[:, 0] - sn * local[:, 1], yc + sn * local[:, 0] + cs * local[:, 1]]
+
+    def _window_clear(self, c, tau: float, fill: float, seconds: float, lead_m=None) -> bool:
+        """Whether a cart can ride in the slot of combine ``c`` from ``lead_m`` (default
+        ``lead_in_m``) before track time ``tau`` to ``seconds`` after it: the combine runs
+        straight (within ``turn_rad``) and the slot's wheels stay off standing crop and
+        holes (as the crop stands now)."""
         cfg, end = self.config, c.track.t_end
-        back = cfg.lead_in_m / max(math.hypot(*c.vel[:2]), 1.0)
-        t = min(tau, end)
+        lead = cfg.lead_in_m if lead_m is None else lead_m
+        back = lead / max(math.hypot(*c.vel[:2]), 1.0)
+        times = np.arange(max(tau - back, c.track.t_start), min(tau + seconds, end) + 1e-9, 2.0)
+        poses = [c.track.pose(u) for u in times]
+        if not poses:
+            return False
+        th = c.track.pose(tau)[2]
+        if any(abs(wrap_angle(p[2] - th)) >= cfg.turn_rad for p in poses):
+            return False
+        return self.world.crop.clear(np.vstack([self._slot_wheels(p, fill) for p in poses]))
+
+    def _standing_clear(self, pose, fill: float) -> bool:
+        """Whether a cart can come up straight from ``approach_m`` behind to the slot of a
+        combine standing at ``pose``, its wheels off standing crop and holes."""
+        xc, yc, tc = pose
+        cs, sn = math.cos(tc), math.sin(tc)
+        backs = np.linspace(0.0, self.config.approach_m, 5)
+        return self.world.crop.clear(
+            np.vstack([self._slot_wheels((xc - b * cs, yc - b * sn, tc), fill) for b in backs])
+        )
+
+    def _must_wait(self, i: int) -> bool:
+        """Whether combine i should stop here for a cart: a cart can reach its slot here,
+        and its tank is past ``hold_fill`` or would be full (at its mean intake per track
+        second) before the next place ahead where one can (checked every 5 s)."""
+        w, c, cfg = self.world, self.world.combines[i], self.config
+        if not self._standing_clear(c.pose, 0.5):
+            return False
+        cap = c_cap(w)
+        if c.tank_kg >= cfg.hold_fill * cap:
+            return True
+        checked, verdict = self._wait_check[i]
+        if w.time_s - checked < 5.0:
+            return verdict
+        rate = c.harvested_kg / max(c.tau - c.track.t_start, 1.0)
+        tau, end = c.tau + 10.0, min(c.tau + cfg.horizon_s, c.track.t_end)
+        while tau < end and c.tank_kg + rate * (tau - c.tau) < cfg.full_fill * cap:
+            if self._standing_clear(c.track.pose(tau), 0.5):
+                break
+            tau += 5.0
+        verdict = c.tank_kg + rate * (tau - c.tau) >= cfg.full_fill * cap
+        self._wait_check[i] = (w.time_s, verdict)
+        return verdict
+
+    def _clear_tau(self, c, tau: float, fill: float) -> float | None:
+        """The first track time from ``tau`` (5 s steps, within the route) where a cart can
+        merge and ride ``straight_s`` in the slot (see :meth:`_window_clear`); None if none."""
+        t, end = min(tau, c.track.t_end), c.track.t_end
         while t < end:
-            th = c.track.pose(t)[2]
-            span = [t - back, *np.linspace(t, min(t + cfg.straight_s, end), 6).tolist()]
-            if all(abs(c.track.pose(u)[2] - th) < cfg.turn_rad for u in span):
+            if self._window_clear(c, t, fill, self.config.straight_s):
                 return t
             t += 5.0
-        return min(tau, end)
+        return None
 
     def _plan_aligned(self, j: int, goal) -> bool:
         """A path to ``goal`` (x, y, theta) whose last ``lead_in_m`` run straight along
@@ -540,21 +659,11 @@ class FleetController:
         v = min(v, math.sqrt(self.config.lateral_accel_m_s2 / max(abs(kappa), 1e-6)))
         if stop_at_end:
             v = min(v, math.sqrt(2.0 * 0.5 * max(remaining - 2.0, 0.0)) + 0.5)
-        if abs(alpha) > math.pi / 2:  # behind: turn round at the tightest radius
-            v = 1.5
-            kappa = math.copysign(1.0 / self.config.turn_radius_m, alpha)
+        if abs(alpha) > math.pi / 2:  # behind: plan again (routes leave forwards)
+            if self.world.time_s - plan.planned_at > 2.0 and plan.goal is not None:
+                self._plan(j, plan.goal)
+            return 0.0, 0.0
         return self._command(max(v, 1.0), v * kappa)
-
-    def _turn_ahead(self, i: int, seconds: float) -> bool:
-        """Whether combine i's heading turns by more than ``turn_rad`` within ``seconds``
-        of track time (where the cart cannot stay in formation on the inside)."""
-        c = self.world.combines[i]
-        th0 = c.track.pose(c.tau)[2]
-        steps = max(1, math.ceil(seconds / 2.0))
-        return any(
-            abs(c.track.pose(c.tau + seconds * k / steps)[2] - th0) > self.config.turn_rad
-            for k in range(1, steps + 1)
-        )
 
     def _approach(self, j: int, ref) -> tuple[float, float]:
         """Slow pursuit of a standing reference pose (the combine has stopped), aiming at a
@@ -598,24 +707,31 @@ class FleetController:
             across = -math.sin(tc) * (x - slot[0]) + math.cos(tc) * (y - slot[1])
             aligned = abs(wrap_angle(th - tc)) < 0.4
             close = -2.0 * cfg.approach_m < along < 1.0 and abs(across) < cfg.wait_out_m + 1.5
-            if close and aligned:
+            standing = v_ref < 0.2
+            ready = self._standing_clear(c.pose, fill) if standing else self._window_clear(c, c.tau, fill, 8.0)
+            if close and aligned and ready:
                 self._set(j, "unloading")
                 w.set_auger(i, "auto")
                 return self._follow_slot(j, slot, v_ref, w_ref)
-            standing = v_ref < 0.2
             behind = self._slot_at(c.pose, fill, cfg.approach_m)
             if plan.path is None or now - plan.planned_at > cfg.replan_s:
-                if standing:  # come up behind it
-                    wait = behind
+                wait = None
+                if standing:  # come up behind it, if its slot is clear
+                    if self._standing_clear(c.pose, fill):
+                        wait = behind
                 else:  # wait beside its path ahead, out of its way, and let it come by
                     travel = self._travel_s(j, i) if plan.path is None else plan.travel
-                    tau = self._straight_tau(c, c.tau + travel)
-                    wait = self._slot_at(c.track.pose(tau), fill, 0.0, cfg.wait_out_m)
+                    tau = self._clear_tau(c, c.tau + travel, fill)
+                    if tau is not None:
+                        wait = self._slot_at(c.track.pose(tau), fill, 0.0, cfg.wait_out_m)
                     plan.travel = travel
-                if plan.goal is None or math.dist(plan.goal[:2], wait[:2]) > cfg.replan_m:
+                if wait is None:
+                    plan.path = plan.goal = None
+                    self.blocked_calls += 1
+                elif plan.goal is None or math.dist(plan.goal[:2], wait[:2]) > cfg.replan_m:
                     self._plan_aligned(j, wait)
             if plan.path is None:
-                return self._approach(j, behind) if standing else (0.0, 0.0)
+                return (0.0, 0.0)
             out = self._pursue(j)
             if out is None:
                 if standing:
@@ -630,8 +746,8 @@ class FleetController:
             if unit.cart_kg > plan.flow_kg or plan.flow_t < plan.since:
                 plan.flow_kg, plan.flow_t = unit.cart_kg, now
             stuck = now - plan.flow_t > cfg.no_flow_timeout_s  # no grain: give up, try again
-            if not plan.hold and self._turn_ahead(i, cfg.peel_s):
-                plan.hold = True  # unload it standing before its turn
+            if not plan.hold and not self._window_clear(c, c.tau, fill, cfg.peel_s, 0.0):
+                plan.hold = True  # unload it standing before its turn or standing crop
             if fill >= cfg.depart_fill or empty or stuck:
                 plan.hold = False
                 w.set_auger(i, "off")
@@ -670,12 +786,10 @@ class FleetController:
                 xc, yc, tc, v0 = plan.frame
                 dx, dy = w.offset
                 v = w.vehicles
-                if v0 > 0.2:  # drop back (at 0.7 of its speed) and out
-                    speed = 0.7 * v0
-                    out = cfg.peel_out_m * min(1.0, 3.0 * t / cfg.depart_s)
-                else:  # beside a standing combine: straight past its header, then out
-                    speed = 1.5
-                    out = cfg.standing_out_m + cfg.peel_out_m * max(0.0, t / cfg.depart_s - 0.5)
+                if v0 > 0.2:  # drop back (at 0.7 of its speed) in its slot's lane
+                    speed, out = 0.7 * v0, 0.0
+                else:  # beside a standing combine: straight on past its header
+                    speed, out = 1.5, cfg.standing_out_m
                 ahead = dx + v.cart.hitch_length + v.hitch_offset + speed * t
                 dy += math.copysign(out, dy)
                 cs, sn = math.cos(tc), math.sin(tc)

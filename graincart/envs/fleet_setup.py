@@ -1,7 +1,9 @@
 """A fleet world for a whole field: the combines' harvest plan, the crop grid from the
 yield map, trucks on the field edge and the carts staged beside them.
 
-The combines drive their :func:`~graincart.field.coverage.plan_harvest` routes at
+The combines drive their :func:`~graincart.field.coverage.plan_harvest` routes (the
+``"casing"`` pattern: the auger side faces harvested ground, so carts can unload them on the
+go) at
 ``HARVEST_SPEED_FRACTION`` of their top speed (turns at ``TURN_SPEED_M_S``); the tanks fill
 from the yield map through the world's crop grid. Trucks stand on the field edge, spread
 evenly along it (or at given edge points); the carts start staged outside the field next to
@@ -108,7 +110,7 @@ def build_fleet(
     v = vehicles or preset("full-scale")
     if yield_map is None:
         yield_map = procedural_yield(field_, seed=seed)
-    plan = plan_harvest(field_, combines, combine=v.combine)
+    plan = plan_harvest(field_, combines, combine=v.combine, pattern="casing")
     speed = HARVEST_SPEED_FRACTION * v.combine.max_speed
     trajectories = [route.trajectory(speed, TURN_SPEED_M_S) for route in plan.routes]
     lower_bound = max(t.t_end - t.t_start for t in trajectories)
