@@ -543,7 +543,8 @@ class FleetController:
         local = local[~cut]
         xc, yc, tc = pose
         cs, sn = math.cos(tc), math.sin(tc)
-        return np.c_[xc + cs * local[:, 0] - sn * local[:, 1], yc + sn * local[:, 0] + cs * local[:, 1]]
+        lx, ly = local.T
+        return np.c_[xc + cs * lx - sn * ly, yc + sn * lx + cs * ly]
 
     def _window_clear(self, c, tau: float, fill: float, seconds: float, lead_m=None) -> bool:
         """Whether a cart can ride in the slot of combine ``c`` from ``lead_m`` (default
@@ -708,7 +709,10 @@ class FleetController:
             aligned = abs(wrap_angle(th - tc)) < 0.4
             close = -2.0 * cfg.approach_m < along < 1.0 and abs(across) < cfg.wait_out_m + 1.5
             standing = v_ref < 0.2
-            ready = self._standing_clear(c.pose, fill) if standing else self._window_clear(c, c.tau, fill, 8.0)
+            if standing:
+                ready = self._standing_clear(c.pose, fill)
+            else:
+                ready = self._window_clear(c, c.tau, fill, 8.0)
             if close and aligned and ready:
                 self._set(j, "unloading")
                 w.set_auger(i, "auto")
