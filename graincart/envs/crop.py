@@ -115,12 +115,13 @@ class CropGrid:
         on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         return np.where(on, iy * nx + ix, -1)
 
-    def clear(self, points: np.ndarray) -> bool:
-        """Whether every point (k, 2) [m] is on the grid, off standing crop and off holes."""
+    def free_points(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
+        off holes."""
         cells = self._cells(np.asarray(points, float))
-        if (cells < 0).any():
-            return False
-        return not (self._standing[cells].any() or self.blocked.ravel()[cells].any())
+        on = cells >= 0
+        safe = np.where(on, cells, 0)
+        return on & ~self._standing[safe] & ~self.blocked.ravel()[safe]
 
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:
         """Cut the cells under a cutter bar ``front`` metres ahead of a combine pose, ``2 *

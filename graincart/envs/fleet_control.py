@@ -58,6 +58,9 @@ class FleetConfig:
     depart_fill: float = 0.98
     depart_s: float = 10.0
     replan_s: float = 8.0
+    retry_s: float = 3.0
+    stuck_s: float = 20.0
+    stall_s: float = 40.0
     replan_m: float = 10.0
     horizon_s: float = 600.0
     lateral_accel_m_s2: float = 1.0
@@ -163,11 +166,10 @@ class CartRoutes:
     def _centre(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return np.c_[self.crop.x0 + (j + 0.5) * self.cell, self.crop.y0 + (i + 0.5) * self.cell]
 
-    def path(self, start, goal, combines, carts=(), heading=None) -> np.ndarray:
+    def path(self, start, goal, combines, carts=()) -> np.ndarray:
         """(k, 2) polyline [m] from ``start`` to ``goal`` over free cells (see
-        :meth:`free`; both snapped to the nearest free cell), leaving forwards if
-        ``heading`` [rad] is given (the cells within ``turn_radius_m`` behind the start are
-        closed); RouteError if none connects them."""
+        :meth:`free`; both snapped to the nearest free cell); RouteError if none connects
+        them."""
         si, sj = self._index(start)
         gi, gj = self._index(goal)
         pad = math.ceil(self.config.window_pad_m / self.cell)
@@ -178,8 +180,7 @@ class CartRoutes:
             min(self.nx, max(sj, gj) + pad + 1),
         )
         for box_ in (window, (0, self.ny, 0, self.nx)):
-            behind = None if heading is None else (start, heading)
-            cells = self._search(box_, (si, sj), (gi, gj), combines, carts, behind)
+            cells = self._search(box_, (si, sj), (gi, gj), combines, carts)
             if cells is not None:
                 pts = self._centre(*cells)
                 return np.vstack(
@@ -190,22 +191,11 @@ class CartRoutes:
             f"({goal[0]:.0f}, {goal[1]:.0f}) m"
         )
 
-    def _search(self, window, start, goal, combines, carts, behind=None):
+    def _search(self, window, start, goal, combines, carts):
         """(i, j) cell arrays of the shortest path inside ``window`` (start and goal
-        snapped to its nearest free cells; where a rig at ``behind`` = ((x, y), heading)
-        cannot drive forwards closed: behind it and its turning circles), or None."""
+        snapped to its nearest free cells), or None."""
         i0, i1, j0, j1 = window
         free = self.free(combines, carts, window)
-        if behind is not None:
-            (x, y), th = behind
-            ii, jj = np.mgrid[i0:i1, j0:j1]
-            centre = self._centre(ii.ravel(), jj.ravel())
-            dx, dy = centre[:, 0] - x, centre[:, 1] - y
-            r, cs, sn = self.config.turn_radius_m, math.cos(th), math.sin(th)
-            back = (np.hypot(dx, dy) < r) & (dx * cs + dy * sn < -self.cell)
-            for side in (-1.0, 1.0):  # the turning circles: a forward rig cannot get there
-                back |= np.hypot(dx + side * r * sn, dy - side * r * cs) < 0.8 * r
-            free = free & ~back.reshape(free.shape)
         if not free.any():
             return None
         ny, nx = free.shape
@@ -240,6 +230,9 @@ class _CartPlan:
         self.progress = 0
         self.since = 0.0
         self.planned_at = -math.inf
+        self.failed_at = -math.inf
+        self.stuck_since: float | None = None
+        self.best_m, self.best_t = math.inf, -math.inf
         self.travel = 0.0
         self.hold = False
         self.flow_kg = 0.0
@@ -272,6 +265,14 @@ class FleetController:
         self.route_failures = 0
         self.blocked_calls = 0
         self._wait_check = [(-math.inf, False)] * len(world.combines)
+        self._local = self._slot_local()
+        self._tracks = [
+            (
+                c.track.t_start + c.track.h * np.arange(len(c.track.x)),
+                *map(np.asarray, (c.track.x, c.track.y, c.track.theta)),
+            )
+            for c in world.combines
+        ]
         self.waiting = [False] * len(world.combines)
         """Combines stopped to wait for a cart where one can reach them."""
         """Rendezvous plans that found no clear slot on the combine's way ahead."""
@@ -291,8 +292,8 @@ class FleetController:
             flee = self._flee(j)
             if flee is not None:
                 commands[j] = flee
-            elif v > 0.0 and (self._must_yield(j) or self._standing_in_way(j)):
-                commands[j] = (0.0, turn)
+            else:
+                commands[j] = self._give_way(j, v, turn)
         scales = [1.0] * len(w.combines)
         served = set()
         for plan, unit in zip(self.plans, w.carts, strict=True):
@@ -356,10 +357,10 @@ class FleetController:
             for k in range(len(carts))
         )
 
-    def _standing_in_way(self, j: int) -> bool:
-        """Whether a standing cart's tractor or cart is within ``wait_out_m`` + 3 m ahead of
-        tractor j, in its lane; if so cart j's route is planned again (round it, every 3 s)."""
-        w, plan = self.world, self.plans[j]
+    def _standing_in_way(self, j: int) -> tuple[int, float] | None:
+        """(k, lateral offset [m]) of a standing cart k whose tractor or cart is within
+        ``wait_out_m`` + 3 m ahead of tractor j's front, in its lane; None if none."""
+        w = self.world
         x, y, th = w.carts[j].tr[:3]
         cs, sn = math.cos(th), math.sin(th)
         reach = self.config.wait_out_m + 3.0 + w.vehicles.tractor.body_front
@@ -369,10 +370,24 @@ class FleetController:
             for px, py in (other.tr[:2], other.ka[:2]):
                 a, b = cs * (px - x) + sn * (py - y), -sn * (px - x) + cs * (py - y)
                 if 0.0 < a < reach and abs(b) < 4.5:
-                    if plan.goal is not None and w.time_s - plan.planned_at > 3.0:
-                        self._plan(j, plan.goal)
-                    return True
-        return False
+                    return k, b
+        return None
+
+    def _give_way(self, j: int, v: float, turn: float) -> tuple[float, float]:
+        """Cart j's command with the rules between carts: it stops for a moving cart in
+        front (:meth:`_must_yield`) and for a standing one in its lane; of two standing
+        carts in each other's lane, the lower index turns away from the other."""
+        if v <= 0.0 or self._must_yield(j):
+            return (0.0, turn) if v > 0.0 else (v, turn)
+        blocked = self._standing_in_way(j)
+        if blocked is None:
+            return v, turn
+        k, b = blocked
+        mutual = self._standing_in_way(k)
+        if mutual is not None and mutual[0] == j and j < k:
+            speed = 1.5
+            return self._command(speed, -math.copysign(speed / self.config.turn_radius_m, b))
+        return 0.0, turn
 
     def done(self) -> bool:
         """Every combine at its route end with an empty tank."""
@@ -488,18 +503,25 @@ class FleetController:
     def _plan(self, j: int, goal) -> bool:
         """A path for cart j to ``goal`` (x, y, ...); False (and the cart waits) if none."""
         plan, unit = self.plans[j], self.world.carts[j]
+        if self.world.time_s - plan.failed_at < self.config.retry_s:
+            return False
         combines = [xy for i, xy in enumerate(self._combine_xy()) if i != plan.combine]
         if plan.combine is not None:
             combines.append(self.world.combines[plan.combine].pose[:2])
+        near = 2.0 * self.config.cart_keepout_m  # closer carts: the yield rules, not routes
         others = [
-            xy for k, u in enumerate(self.world.carts) if k != j for xy in (u.tr[:2], u.ka[:2])
+            xy
+            for k, u in enumerate(self.world.carts)
+            if k != j
+            for xy in (u.tr[:2], u.ka[:2])
+            if math.dist(xy, unit.tr[:2]) > near
         ]
         try:
-            plan.path = self.routes.path(unit.tr[:2], goal[:2], combines, others, unit.tr[2])
+            plan.path = self.routes.path(unit.tr[:2], goal[:2], combines, others)
         except RouteError as err:
             self.route_failures += 1
             self.last_route_error = str(err)
-            plan.path = None
+            plan.path, plan.failed_at = None, self.world.time_s
             return False
         plan.goal, plan.progress, plan.planned_at = goal, 0, self.world.time_s
         return True
@@ -523,10 +545,11 @@ class FleetController:
         ahead = dx + v.cart.hitch_length + v.hitch_offset
         return (xc + cs * ahead - sn * dy, yc + sn * ahead + cs * dy, tc)
 
-    def _slot_wheels(self, pose, fill: float) -> np.ndarray:
-        """(k, 2) wheel points [m] of a tractor-cart in the slot beside a combine ``pose``,
-        for the bin's front and back fill positions, those ahead of the header or out of
-        the combine's own strip only (the rest is cut before the cart gets there)."""
+    def _slot_local(self) -> np.ndarray:
+        """(k, 2) wheel points [m] in the combine frame of a tractor-cart in the slot, at
+        the bin's front and back fill positions, outer wheels 0.5 m wider: those ahead of
+        the header or out of the combine's own strip only (the rest is cut before the
+        cart gets there)."""
         v, (dx, dy) = self.world.vehicles, self.world.offset
         half_k = 0.5 * v.cart.body_width
         half_t = 0.5 * v.tractor.track + 0.5
@@ -540,71 +563,93 @@ class FleetController:
         cut = (np.abs(local[:, 1]) < 0.5 * v.combine.header_width) & (
             local[:, 0] < v.combine.header_front
         )
-        local = local[~cut]
-        xc, yc, tc = pose
-        cs, sn = math.cos(tc), math.sin(tc)
-        lx, ly = local.T
-        return np.c_[xc + cs * lx - sn * ly, yc + sn * lx + cs * ly]
+        return local[~cut]
 
-    def _window_clear(self, c, tau: float, fill: float, seconds: float, lead_m=None) -> bool:
-        """Whether a cart can ride in the slot of combine ``c`` from ``lead_m`` (default
-        ``lead_in_m``) before track time ``tau`` to ``seconds`` after it: the combine runs
-        straight (within ``turn_rad``) and the slot's wheels stay off standing crop and
-        holes (as the crop stands now)."""
-        cfg, end = self.config, c.track.t_end
-        lead = cfg.lead_in_m if lead_m is None else lead_m
-        back = lead / max(math.hypot(*c.vel[:2]), 1.0)
-        times = np.arange(max(tau - back, c.track.t_start), min(tau + seconds, end) + 1e-9, 2.0)
-        poses = [c.track.pose(u) for u in times]
-        if not poses:
-            return False
-        th = c.track.pose(tau)[2]
-        if any(abs(wrap_angle(p[2] - th)) >= cfg.turn_rad for p in poses):
-            return False
-        return self.world.crop.clear(np.vstack([self._slot_wheels(p, fill) for p in poses]))
+    def _slot_clear(self, poses: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether the slot's wheels beside each combine pose (n, 3) are on the
+        grid, off standing crop and off holes (as the crop stands now)."""
+        lx, ly = self._local.T
+        x, y, th = (poses[:, k : k + 1] for k in range(3))
+        cs, sn = np.cos(th), np.sin(th)
+        pts = np.stack([x + cs * lx - sn * ly, y + sn * lx + cs * ly], axis=-1)
+        return self.world.crop.free_points(pts.reshape(-1, 2)).reshape(len(poses), -1).all(1)
 
-    def _standing_clear(self, pose, fill: float) -> bool:
+    def _track_poses(self, i: int, times: np.ndarray) -> np.ndarray:
+        """(n, 3) poses of combine i at track times ``times`` (within its route) [m, rad]."""
+        t, x, y, th = self._tracks[i]
+        return np.c_[np.interp(times, t, x), np.interp(times, t, y), np.interp(times, t, th)]
+
+    def _windows(self, i: int, tau0: float, tau1: float, seconds: float, lead_m: float):
+        """Start times on a 2 s grid in [tau0, tau1] from which a cart can ride the slot of
+        combine i from ``lead_m`` before to ``seconds`` after: the combine runs straight
+        (within ``turn_rad``) and the slot stays clear (see :meth:`_slot_clear`)."""
+        c, cfg = self.world.combines[i], self.config
+        back = lead_m / max(math.hypot(*c.vel[:2]), 1.0)
+        lo, hi = c.track.t_start, c.track.t_end
+        times = np.arange(max(tau0 - back, lo), min(tau1 + seconds, hi) + 1e-9, 2.0)
+        if times.size == 0:
+            return np.zeros(0)
+        poses = self._track_poses(i, times)
+        ok = self._slot_clear(poses)
+        nb, ns = math.ceil(back / 2.0), max(1, math.ceil(seconds / 2.0))
+        starts = []
+        for k in range(nb, len(times) - ns + 1):
+            if times[k] > tau1:
+                break
+            span = slice(k - nb, k + ns)
+            heading = poses[span, 2]
+            if ok[span].all() and np.abs(heading - poses[k, 2]).max() < cfg.turn_rad:
+                starts.append(times[k])
+        return np.array(starts)
+
+    def _window_clear(self, i: int, tau: float, seconds: float, lead_m=None) -> bool:
+        """Whether a cart can ride in the slot of combine i from ``lead_m`` (default
+        ``lead_in_m``) before track time ``tau`` to ``seconds`` after it (see
+        :meth:`_windows`)."""
+        lead = self.config.lead_in_m if lead_m is None else lead_m
+        return self._windows(i, tau, tau, seconds, lead).size > 0
+
+    def _standing_clear(self, pose) -> bool:
         """Whether a cart can come up straight from ``approach_m`` behind to the slot of a
         combine standing at ``pose``, its wheels off standing crop and holes."""
         xc, yc, tc = pose
-        cs, sn = math.cos(tc), math.sin(tc)
         backs = np.linspace(0.0, self.config.approach_m, 5)
-        return self.world.crop.clear(
-            np.vstack([self._slot_wheels((xc - b * cs, yc - b * sn, tc), fill) for b in backs])
-        )
+        poses = np.c_[xc - backs * math.cos(tc), yc - backs * math.sin(tc), np.full(5, tc)]
+        return bool(self._slot_clear(poses).all())
 
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
         and its tank is past ``hold_fill`` or would be full (at its mean intake per track
         second) before the next place ahead where one can (checked every 5 s)."""
         w, c, cfg = self.world, self.world.combines[i], self.config
-        if not self._standing_clear(c.pose, 0.5):
-            return False
-        cap = c_cap(w)
-        if c.tank_kg >= cfg.hold_fill * cap:
-            return True
         checked, verdict = self._wait_check[i]
         if w.time_s - checked < 5.0:
             return verdict
-        rate = c.harvested_kg / max(c.tau - c.track.t_start, 1.0)
-        tau, end = c.tau + 10.0, min(c.tau + cfg.horizon_s, c.track.t_end)
-        while tau < end and c.tank_kg + rate * (tau - c.tau) < cfg.full_fill * cap:
-            if self._standing_clear(c.track.pose(tau), 0.5):
-                break
-            tau += 5.0
-        verdict = c.tank_kg + rate * (tau - c.tau) >= cfg.full_fill * cap
+        verdict = False
+        if self._standing_clear(c.pose):
+            cap = c_cap(w)
+            rate = c.harvested_kg / max(c.tau - c.track.t_start, 1.0)
+            room_s = (cfg.full_fill * cap - c.tank_kg) / max(rate, 1e-9)
+            verdict = c.tank_kg >= cfg.hold_fill * cap
+            if not verdict and room_s < cfg.horizon_s:
+                end = min(c.tau + room_s, c.track.t_end)
+                times = np.arange(c.tau + 10.0, end, 5.0)
+                reachable = False
+                for pose in self._track_poses(i, times):
+                    if self._standing_clear(pose):
+                        reachable = True
+                        break
+                verdict = not reachable and end < c.track.t_end
         self._wait_check[i] = (w.time_s, verdict)
         return verdict
 
-    def _clear_tau(self, c, tau: float, fill: float) -> float | None:
-        """The first track time from ``tau`` (5 s steps, within the route) where a cart can
-        merge and ride ``straight_s`` in the slot (see :meth:`_window_clear`); None if none."""
-        t, end = min(tau, c.track.t_end), c.track.t_end
-        while t < end:
-            if self._window_clear(c, t, fill, self.config.straight_s):
-                return t
-            t += 5.0
-        return None
+    def _clear_tau(self, i: int, tau: float) -> float | None:
+        """The first track time from ``tau`` (within ``horizon_s``) where a cart can merge
+        and ride ``straight_s`` in the slot of combine i (see :meth:`_windows`); None if
+        none."""
+        cfg = self.config
+        starts = self._windows(i, tau, tau + cfg.horizon_s, cfg.straight_s, cfg.lead_in_m)
+        return float(starts[0]) if starts.size else None
 
     def _plan_aligned(self, j: int, goal) -> bool:
         """A path to ``goal`` (x, y, theta) whose last ``lead_in_m`` run straight along
@@ -635,8 +680,9 @@ class FleetController:
         return v, omega
 
     def _pursue(self, j: int, stop_at_end: bool = True) -> tuple[float, float] | None:
-        """Pure pursuit of cart j's path; None once at its end."""
-        plan, unit = self.plans[j], self.world.carts[j]
+        """Pure pursuit of cart j's path; None once at its end (or near it, if it has got
+        no nearer for ``stall_s``: the end lies inside the rig's turning circle)."""
+        plan, unit, cfg = self.plans[j], self.world.carts[j], self.config
         path = plan.path
         x, y, th = unit.tr[:3]
         d = np.hypot(path[:, 0] - x, path[:, 1] - y)
@@ -654,17 +700,44 @@ class FleetController:
             ahead += 1
         tx, ty = path[ahead]
         alpha = wrap_angle(math.atan2(ty - y, tx - x) - th)
+        now = self.world.time_s
+        if remaining < plan.best_m - 2.0 or plan.planned_at > plan.best_t:
+            plan.best_m, plan.best_t = remaining, now
+        if remaining < 3.0 * self.config.turn_radius_m and now - plan.best_t > cfg.stall_s:
+            return None  # circling its end, which lies inside its turning circle
         dist = max(math.hypot(tx - x, ty - y), 1.0)
         kappa = 2.0 * math.sin(alpha) / dist
         v = self.speed
         v = min(v, math.sqrt(self.config.lateral_accel_m_s2 / max(abs(kappa), 1e-6)))
         if stop_at_end:
             v = min(v, math.sqrt(2.0 * 0.5 * max(remaining - 2.0, 0.0)) + 0.5)
-        if abs(alpha) > math.pi / 2:  # behind: plan again (routes leave forwards)
-            if self.world.time_s - plan.planned_at > 2.0 and plan.goal is not None:
-                self._plan(j, plan.goal)
-            return 0.0, 0.0
+        if abs(alpha) > math.pi / 2:  # behind: turn round where there is room
+            side = math.copysign(1.0, alpha)
+            if not self._room_to_turn(unit.tr[:3], side):
+                side = -side
+            if not self._room_to_turn(unit.tr[:3], side):
+                if plan.stuck_since is None:
+                    plan.stuck_since = now
+                if now - plan.stuck_since < self.config.stuck_s:
+                    return 0.0, 0.0
+                side = math.copysign(1.0, alpha)  # boxed in: turn anyway (counted crop)
+            v = 1.5
+            return self._command(v, side * v / self.config.turn_radius_m)
+        plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
+
+    def _room_to_turn(self, pose, side: float) -> bool:
+        """Whether a rig at ``pose`` can turn round (half a circle of ``turn_radius_m`` to
+        the left, ``side`` = 1, or right) with its tractor and the cart's off-tracking off
+        standing crop and holes."""
+        r = self.config.turn_radius_m
+        half = 0.5 * self.world.vehicles.cart.body_width + self.config.clearance_m
+        x, y, th = pose
+        cx, cy = x - side * r * math.sin(th), y + side * r * math.cos(th)
+        a = th - side * math.pi / 2 + side * np.linspace(0.0, math.pi, 13)[:, None]
+        radii = np.array([r - half - 2.0, r, r + half])
+        pts = np.stack([cx + radii * np.cos(a), cy + radii * np.sin(a)], axis=-1)
+        return bool(self.world.crop.free_points(pts.reshape(-1, 2)).all())
 
     def _approach(self, j: int, ref) -> tuple[float, float]:
         """Slow pursuit of a standing reference pose (the combine has stopped), aiming at a
@@ -710,9 +783,9 @@ class FleetController:
             close = -2.0 * cfg.approach_m < along < 1.0 and abs(across) < cfg.wait_out_m + 1.5
             standing = v_ref < 0.2
             if standing:
-                ready = self._standing_clear(c.pose, fill)
+                ready = self._standing_clear(c.pose)
             else:
-                ready = self._window_clear(c, c.tau, fill, 8.0)
+                ready = self._window_clear(i, c.tau, 8.0)
             if close and aligned and ready:
                 self._set(j, "unloading")
                 w.set_auger(i, "auto")
@@ -721,11 +794,11 @@ class FleetController:
             if plan.path is None or now - plan.planned_at > cfg.replan_s:
                 wait = None
                 if standing:  # come up behind it, if its slot is clear
-                    if self._standing_clear(c.pose, fill):
+                    if self._standing_clear(c.pose):
                         wait = behind
                 else:  # wait beside its path ahead, out of its way, and let it come by
                     travel = self._travel_s(j, i) if plan.path is None else plan.travel
-                    tau = self._clear_tau(c, c.tau + travel, fill)
+                    tau = self._clear_tau(i, c.tau + travel)
                     if tau is not None:
                         wait = self._slot_at(c.track.pose(tau), fill, 0.0, cfg.wait_out_m)
                     plan.travel = travel
@@ -750,7 +823,7 @@ class FleetController:
             if unit.cart_kg > plan.flow_kg or plan.flow_t < plan.since:
                 plan.flow_kg, plan.flow_t = unit.cart_kg, now
             stuck = now - plan.flow_t > cfg.no_flow_timeout_s  # no grain: give up, try again
-            if not plan.hold and not self._window_clear(c, c.tau, fill, cfg.peel_s, 0.0):
+            if not plan.hold and not self._window_clear(i, c.tau, cfg.peel_s, 0.0):
                 plan.hold = True  # unload it standing before its turn or standing crop
             if fill >= cfg.depart_fill or empty or stuck:
                 plan.hold = False
