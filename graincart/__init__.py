@@ -9,8 +9,9 @@ presets), :mod:`graincart.field` (tracks and trajectories), :mod:`graincart.plan
 :mod:`graincart.envs` (pymunk world, Gymnasium and PettingZoo envs),
 :mod:`graincart.agents`, :mod:`graincart.bench`.
 
-Importing the package registers the Gymnasium env ``GrainCart-v0`` (the env module and
-pymunk load only when it is made)::
+Importing the package registers the Gymnasium envs ``GrainCart-v0`` and
+``GrainCartField-v0`` (one learning cart in the whole-field fleet world); the env modules
+and pymunk load only when one is made::
 
     import gymnasium as gym
     import graincart
@@ -30,4 +31,9 @@ gymnasium.register(
     id="GrainCart-v0",
     entry_point="graincart.envs.graincart_env:GrainCartEnv",
     max_episode_steps=MAX_EPISODE_STEPS,
+)
+
+gymnasium.register(
+    id="GrainCartField-v0",
+    entry_point="graincart.envs.field_view:GrainCartFieldEnv",
 )

@@ -33,7 +33,8 @@ block (2): there (not being swapped), load / capacity.
 ## Rewards
 
 One team reward for every agent, per step: ``-(combines waiting) + delivered kg / 1000
-- 10 * new collisions - crop run over m^2 / 10`` (waiting: idle with a full tank).
+- 10 * new collisions - crop run over m^2 / 10`` (waiting: idle with a full tank), the sum
+of its terms weighted by :data:`REWARD_WEIGHTS`.
 
 ## Episode end
 
@@ -55,7 +56,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from graincart.envs.fleet_control import FleetController
 from graincart.envs.fleet_setup import build_fleet
-from graincart.envs.task import box, check_joint_actions, checked_action
+from graincart.envs.task import box, check_joint_actions, checked_action, weighted
 from graincart.envs.world import CART_STATES, CART_TRANSITIONS
 from graincart.field.boundaries import Field, default_field, load_field
 
@@ -63,6 +64,9 @@ ACTION_LEVELS = ("drive", "dispatch")
 MAX_CYCLES = 50_000
 """Default steps before truncation."""
 COMBINE_BLOCK, CART_BLOCK, TRUCK_BLOCK = 8, 6 + len(CART_STATES), 2
+REWARD_WEIGHTS = {"waiting": -1.0, "delivered": 1.0, "collision": -10.0, "crop_run_over": -0.1}
+"""The team reward's weights of its terms: combines waiting (count), grain delivered this
+step [t], new collisions, crop run over this step [m^2]."""
 
 
 class FleetParallelEnv(ParallelEnv):
@@ -170,16 +174,9 @@ class FleetParallelEnv(ParallelEnv):
             commands, scales = self._dispatch(actions)
         w.step_fleet(commands, scales)
         if self.action_level == "drive":
-            self._record_cycle()
+            self._record_cycle(range(len(w.carts)))
         self._cycles += 1
-        now = self._tallies()
-        before, self._previous = self._previous, now
-        reward = (
-            -now["waiting"]
-            + (now["delivered_kg"] - before["delivered_kg"]) / 1000.0
-            - 10.0 * (now["collisions"] - before["collisions"])
-            - (now["crop_run_over_m2"] - before["crop_run_over_m2"]) / 10.0
-        )
+        reward = weighted(REWARD_WEIGHTS, self._reward_terms())
         done = self.controller.done()
         truncated = not done and self._cycles >= self.max_cycles
         observations, infos = self._observations(), self._infos()
@@ -191,12 +188,8 @@ class FleetParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _drive(self, actions):
-        w, tr = self.world, self.world.vehicles.tractor
-        limit = tr.max_steer if w.vehicles.tractor_model == "car" else tr.max_yaw_rate
-        commands = []
-        for j in range(len(w.carts)):
-            a = checked_action(actions[f"cart_{j}"], 2, f"action of 'cart_{j}'")
-            commands.append((0.5 * (a[0] + 1.0) * tr.max_speed, a[1] * limit))
+        w = self.world
+        commands = [self._cart_command(j, actions[f"cart_{j}"]) for j in range(len(w.carts))]
         scales = [
             0.5 * (checked_action(actions[f"combine_{i}"], 1, f"action of 'combine_{i}'")[0] + 1)
             for i in range(len(w.combines))
@@ -210,15 +203,28 @@ class FleetParallelEnv(ParallelEnv):
             if _discrete(actions[f"combine_{i}"], 2, f"combine_{i}") == 1:
                 ctl.calls.setdefault(i, w.time_s)
         for j in range(len(w.carts)):
-            k = _discrete(actions[f"cart_{j}"], n + 2, f"cart_{j}")
-            if k < n:
-                ctl.order(j, "serve", k)
-            else:
-                ctl.order(j, "truck" if k == n else "stage")
+            self._order(j, actions[f"cart_{j}"])
         return ctl.act()
 
-    def _record_cycle(self) -> None:
-        """At the drive level, the cycle state each cart's driving amounts to."""
+    def _cart_command(self, j: int, action) -> tuple[float, float]:
+        """Tractor j's (speed [m/s], turn) of its drive-level action."""
+        w, tr = self.world, self.world.vehicles.tractor
+        limit = tr.max_steer if w.vehicles.tractor_model == "car" else tr.max_yaw_rate
+        a = checked_action(action, 2, f"action of 'cart_{j}'")
+        return 0.5 * (a[0] + 1.0) * tr.max_speed, a[1] * limit
+
+    def _order(self, j: int, action) -> None:
+        """Cart j's dispatch-level action as an order to the controller."""
+        n = len(self.world.combines)
+        k = _discrete(action, n + 2, f"cart_{j}")
+        if k < n:
+            self.controller.order(j, "serve", k)
+        else:
+            self.controller.order(j, "truck" if k == n else "stage")
+
+    def _record_cycle(self, carts) -> None:
+        """At the drive level, the cycle state the driving of each cart in ``carts``
+        (indices) amounts to."""
         w = self.world
         filling = set()
         for c in w.combines:
@@ -226,7 +232,8 @@ class FleetParallelEnv(ParallelEnv):
                 target = w._cart_under_spout(c)
                 if target is not None:
                     filling.add(id(target))
-        for j, unit in enumerate(w.carts):
+        for j in carts:
+            unit = w.carts[j]
             speed = math.hypot(unit.tr[3], unit.tr[4])
             self._still_s[j] = self._still_s[j] + w.control_dt if speed < 0.5 else 0.0
             near = any(
@@ -250,6 +257,17 @@ class FleetParallelEnv(ParallelEnv):
             _move(w, j, state)
 
     # ------------------------------------------------------------------ readouts
+    def _reward_terms(self) -> dict[str, float]:
+        """This step's reward terms (see :data:`REWARD_WEIGHTS`), from the tallies."""
+        now = self._tallies()
+        before, self._previous = self._previous, now
+        return {
+            "waiting": float(now["waiting"]),
+            "delivered": (now["delivered_kg"] - before["delivered_kg"]) / 1000.0,
+            "collision": float(now["collisions"] - before["collisions"]),
+            "crop_run_over": now["crop_run_over_m2"] - before["crop_run_over_m2"],
+        }
+
     def _tallies(self) -> dict:
         w = self.world
         return {
@@ -297,11 +315,12 @@ class FleetParallelEnv(ParallelEnv):
         ]
         return combines, carts, trucks
 
-    def _observations(self) -> dict:
+    def _observations(self, agents=None) -> dict:
+        """Each agent's observation (of ``agents``, default every possible agent)."""
         combines, carts, trucks = self._blocks()
         shared = [x for block in (*combines, *carts, *trucks) for x in block]
         out = {}
-        for agent in self.possible_agents:
+        for agent in self.possible_agents if agents is None else agents:
             kind, index = agent.split("_")
             own = (combines if kind == "combine" else carts)[int(index)]
             obs = np.asarray([*own, *shared], dtype=np.float32)
