@@ -9,7 +9,7 @@ pytest.importorskip("ipykernel")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NAMES = ("quickstart", "leaderboard")
+NAMES = ("quickstart", "leaderboard", "fleet")
 
 
 def _execute(name: str, tmp_path: Path, monkeypatch) -> nbformat.NotebookNode:
@@ -83,6 +83,26 @@ def test_leaderboard_run_from_notebooks_folder_reads_the_repository_results(tmp_
     assert not (tmp_path / "notebooks" / "results").exists()  # nothing built beside it
     board = (tmp_path / "notebooks" / "leaderboard_out" / "LEADERBOARD.md").read_text()
     assert all(f"`{p.name.split('__')[0]}`" in board for p in chosen)
+
+
+def test_fleet_runs(tmp_path, monkeypatch):
+    nb = _execute("fleet", tmp_path, monkeypatch)
+    figures = sorted(p.name for p in (tmp_path / "fleet_out").glob("*.png"))
+    assert figures == [
+        f"{kind}_{d}.png" for kind in ("gantt", "map") for d in ("heuristic", "optimising")
+    ]
+    outputs = _outputs(nb)
+    table = "".join(
+        "".join(output["data"]["text/markdown"])
+        for output in outputs
+        if "text/markdown" in output.get("data", {})
+    )
+    assert "| metric | heuristic | optimising |" in table and "`combine_idle_s`" in table
+    text = "".join(_text(output) for output in outputs)
+    assert "['combine_0', 'combine_1', 'cart_0', 'cart_1']" in text  # the fleet env's agents
+    assert "'delivered':" in text  # GrainCartField-v0's reward terms
+    images = [output for output in outputs if "image/png" in output.get("data", {})]
+    assert len(images) >= 5  # two maps, two Gantt charts, the GrainCartField-v0 frame
 
 
 @pytest.mark.parametrize("name", NAMES)
