@@ -167,6 +167,23 @@ def test_the_baseline_never_dispatches_the_agents_cart():
     assert info["cart_state"] in ("called", "rendezvous")
 
 
+def test_at_the_drive_level_the_augers_the_baseline_left_run_for_the_agent():
+    """The baseline switches a combine's auger off as its cart departs; at the drive level
+    every auger that no baseline cart unloads or departs from is back on ``auto``, so the
+    agent's cart can fill under it. The agent drives off to the side and stops, out of the
+    other cart's way, which then unloads a combine and leaves it."""
+    env = make("drive")
+    env.reset(seed=0)
+    world, plans = env.unwrapped.world, env.unwrapped.controller.plans
+    for step in range(4500):
+        action = np.array([-0.5, -1.0], np.float32) if step < 50 else STILL
+        env.step(action)
+        at = {plans[1].combine} if world.carts[1].state in ("unloading", "departing") else set()
+        assert {i for i, c in enumerate(world.combines) if c.auger != "auto"} <= at
+    departed = [t for t, kind, i, state in world.log if (kind, i, state) == ("cart", 1, "to_truck")]
+    assert departed  # the baseline's cart unloaded and left
+
+
 def test_rgb_frame_shows_the_field_and_the_fleet():
     env = make("drive", render_mode="rgb_array")
     env.reset(seed=0)

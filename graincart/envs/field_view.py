@@ -18,7 +18,9 @@ AGENT = 0
 class _BaselineBesideAgent(FleetController):
     """The model-based baseline for every machine but cart ``AGENT``: its dispatcher never
     assigns that cart (the agent's orders reach it through :meth:`order`), and with
-    ``drives_agent=False`` (the drive level) it neither drives it nor moves its cycle.
+    ``drives_agent=False`` (the drive level) it neither drives it nor moves its cycle, and
+    the auger of every combine none of its carts unloads or departs from runs ``auto`` (the
+    baseline switches it off when its cart leaves), so the agent's cart can fill there.
 
     Until :class:`FleetController` takes such carts as a keyword, this overrides its
     ``_free`` and ``_drive``."""
@@ -26,6 +28,20 @@ class _BaselineBesideAgent(FleetController):
     def __init__(self, world, dispatcher: str, staging, drives_agent: bool):
         super().__init__(world, dispatcher, staging=staging)
         self.drives_agent = drives_agent
+
+    def act(self):
+        out = super().act()
+        if not self.drives_agent:
+            w = self.world
+            busy = {
+                plan.combine
+                for j, (plan, unit) in enumerate(zip(self.plans, w.carts, strict=True))
+                if j != AGENT and unit.state in ("unloading", "departing")
+            }
+            for i in range(len(w.combines)):
+                if i not in busy:
+                    w.set_auger(i, "auto")
+        return out
 
     def _free(self, j: int) -> bool:
         return j != AGENT and super()._free(j)
