@@ -5,6 +5,9 @@
 * :class:`GrainCartParallelEnv` — combine and tractor are agents;
   :func:`parallel_env` makes it, :func:`env` its AEC version.
 * :class:`World` — the pymunk world under both, with its true :class:`WorldState`.
+* :mod:`graincart.envs.fleet_v0` — N combines and M carts harvest a whole field
+  (PettingZoo); :mod:`graincart.envs.field_view` its one-cart Gymnasium view
+  ``GrainCartField-v0``.
 """
 
 from graincart.envs.graincart_env import GrainCartEnv
