@@ -394,6 +394,9 @@ def _add_sweep_parser(sub, formatter) -> None:
         "--timesteps", type=int, metavar="N", help="env steps per run (default: the config's)"
     )
     sweep.add_argument(
+        "--name", metavar="NAME", help="the learned entry's name in the results (default: --algo)"
+    )
+    sweep.add_argument(
         "--workers",
         type=int,
         default=2,
@@ -1374,6 +1377,7 @@ def cmd_sweep(args) -> int:
             _parse_seeds(args.seeds, "--seeds"),
             args.out,
             timesteps=args.timesteps,
+            name=args.name,
             engine=args.engine,
             workers=args.workers,
             address=args.address,

@@ -118,6 +118,8 @@ def test_failed_training_runs_are_named_and_nothing_is_benched(tmp_path):
         (["--scenarios", "nope"], {}, "unknown scenario 'nope'"),
         (["--engine", "ray", "--workers", "1"], {"n_envs": 2}, "needs n_envs = 2 CPUs"),
         (["--timesteps", "0"], {}, "timesteps must be an int >= 1"),
+        (["--name", "planner"], {}, "the entry name 'planner' is the baseline's"),
+        (["--name", "ppo__5"], {}, "policy name 'ppo__5'"),
     ],
 )
 def test_bad_input_is_refused_before_training(extra, changes, message, tmp_path):
@@ -137,6 +139,19 @@ def test_selection_never_sees_an_evaluation_seed():
         assert seed + EVAL_SEED_OFFSET not in EVAL_SEEDS
         with pytest.raises(SweepError, match="overlaps the evaluation seeds"):
             check_train_seeds([last + 1], n_envs)
+
+
+def test_named_sweep_benches_its_runs_as_one_entry_beside_the_planner(tmp_path):
+    """--name: the runs' results carry the entry name and their own training seeds, the
+    planner's are the baseline (local engine, in this process)."""
+    code, err = _run(
+        _sweep(tmp_path, _config(tmp_path), "--seeds", "0-1", "--workers", "0", "--name", "p5")
+    )
+    assert code == 0, err
+    results = read_results(tmp_path / "sweep" / "results")
+    names = sorted((r["policy"]["name"], r["policy"]["train_seed"]) for r in results)
+    assert names == [("p5", 0), ("p5", 1), ("planner", None)]
+    assert "| `p5` | ppo | 2 runs x 1 |" in (tmp_path / "sweep" / "LEADERBOARD.md").read_text()
 
 
 def test_results_of_a_learned_policy_record_its_training_seed(tmp_path):

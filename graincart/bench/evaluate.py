@@ -245,11 +245,17 @@ def _init_worker() -> None:
     _limit_threads()
 
 
+def check_policy_name(name: str) -> str:
+    """``name`` if it can name an entry (and its results files); else :class:`EvaluationError`."""
+    if not isinstance(name, str) or not _NAME.match(name) or "__" in name:
+        raise EvaluationError(f"policy name {name!r}: use letters, digits, '.', '-', '_' (no '__')")
+    return name
+
+
 def _entry_runs(name: str, given) -> list[tuple[PolicySpec, int | None]]:
     """The checked (spec, training seed) of entry ``name``: one spec, or a list of training runs
     of one learned kind with distinct training seeds."""
-    if not isinstance(name, str) or not _NAME.match(name) or "__" in name:
-        raise EvaluationError(f"policy name {name!r}: use letters, digits, '.', '-', '_' (no '__')")
+    check_policy_name(name)
     specs = [policy_spec(spec) for spec in (given if isinstance(given, list) else [given])]
     if not specs:
         raise EvaluationError(f"policy {name!r}: no model given")

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from graincart.agents.config import TrainConfig, algo_class
 from graincart.agents.train import EVAL_SEED_OFFSET, MODEL_FILE, latest_checkpoint, train
-from graincart.bench.evaluate import PLANNER, check_engine, evaluate
+from graincart.bench.evaluate import PLANNER, check_engine, check_policy_name, evaluate
 from graincart.bench.leaderboard import render_leaderboard
 from graincart.bench.results import read_results
 from graincart.bench.scenarios import EVAL_SEEDS, TRAIN_SEEDS, check_eval_seeds, resolve
@@ -118,6 +118,7 @@ def sweep(
     out_dir: str | os.PathLike,
     *,
     timesteps: int | None = None,
+    name: str | None = None,
     engine: str = "local",
     workers: int = 2,
     address: str | None = None,
@@ -130,6 +131,8 @@ def sweep(
     """Train ``algo`` with ``config`` for every training seed, bench the planner and the runs,
     render the leaderboard; returns ``OUT/LEADERBOARD.md``.
 
+    The runs are benched as one entry named ``name`` (default ``algo``), so a results folder
+    can hold several sweeps of one algorithm, or a sweep beside a single run named ``algo``.
     Everything is checked before the first run starts. ``engine="ray"``: a Ray task per
     training run needing ``config.n_envs`` CPUs, on a local Ray with ``workers`` CPUs or the
     cluster at ``address``, then the bench on the same Ray. ``engine="local"``: up to
@@ -138,6 +141,9 @@ def sweep(
     all and nothing is benched.
     """
     algo_class(algo)
+    entry = check_policy_name(algo if name is None else name)
+    if entry == PLANNER:
+        raise SweepError(f"the entry name {PLANNER!r} is the baseline's")
     check_engine(engine, workers, address)
     seeds = check_train_seeds(seeds, config.n_envs)
     if timesteps is not None and (
@@ -161,7 +167,7 @@ def sweep(
 
     def bench() -> None:
         evaluate(
-            {PLANNER: PLANNER, algo: [f"{algo}:{run.model_dir()}" for run in runs]},
+            {PLANNER: PLANNER, entry: [f"{algo}:{run.model_dir()}" for run in runs]},
             scenarios,
             eval_seeds,
             episodes,
