@@ -1,11 +1,11 @@
 # Short-budget SAC for the five-training-seed leaderboard entry `sac-5seed` (issue 11):
-# configs/sac.yaml with a smaller network ([32, 32] instead of [64, 64]) and 8k env steps per
+# configs/sac.yaml with a smaller network ([32, 32] instead of [64, 64]) and 5k env steps per
 # seed instead of 100k, because SAC runs tens of steps/s here (one gradient step per env step)
 # and the five runs share a 2-core machine with other work (one core, one run at a time).
 # At this budget SAC is far from trained; the entry shows where it stands, honestly.
 # The recommended default stays configs/sac.yaml.
 GrainCart-v0:
-  n_timesteps: 8000
+  n_timesteps: 5000
   n_envs: 1                 # off-policy: one env, the learner is the bottleneck
   train_envs:
     - {trajectory: straight}

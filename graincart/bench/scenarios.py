@@ -23,8 +23,10 @@ from typing import Any
 
 import graincart
 
-SHARED_DATA = Path(graincart.__file__).resolve().parents[2] / "shared" / "data"
-"""``../shared/data`` next to the repository root."""
+SHARED_DATA = (Path(graincart.__file__).resolve().parents[2] / "shared" / "data").resolve()
+"""``../shared/data`` next to the repository root, links resolved: the real-track scenarios
+record this path, so checkouts that reach the same data through a link (a git worktree's
+``../shared`` -> ``/work/shared``) write the same scenario and share a results folder."""
 
 MONTANA_2014 = SHARED_DATA / "tracks" / "FarmerB_YE_YLD_2014_sec1west.zip"
 """Montana (FarmerB, section 1 west) 2014 wheat yield-monitor track."""
