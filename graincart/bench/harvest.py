@@ -112,8 +112,7 @@ def run_harvest(
                 for j, unit in enumerate(world.carts):
                     paths[("cart", j)].append((*unit.tr[:2], unit.state))
                 if bar is not None:
-                    bar.n = min(round(world.time_s), bar.total)
-                    bar.refresh()
+                    bar.update(min(round(world.time_s), bar.total) - bar.n)  # throttled
     finally:
         if bar is not None:
             bar.close()
