@@ -263,7 +263,6 @@ class FleetController:
         self.calls: dict[int, float] = {}
         self._intake = [(0.0, 0.0)] * len(world.combines)
         self.route_failures = 0
-        self.blocked_calls = 0
         self._wait_check = [(-math.inf, False)] * len(world.combines)
         self._local = self._slot_local()
         self._tracks = [
@@ -275,7 +274,6 @@ class FleetController:
         ]
         self.waiting = [False] * len(world.combines)
         """Combines stopped to wait for a cart where one can reach them."""
-        """Rendezvous plans that found no clear slot on the combine's way ahead."""
         self.stop_s = [0.0] * len(world.combines)
         """Time each combine stood, held by the controller for an unload before a turn [s]."""
 
@@ -609,13 +607,19 @@ class FleetController:
         lead = self.config.lead_in_m if lead_m is None else lead_m
         return self._windows(i, tau, tau, seconds, lead).size > 0
 
-    def _standing_clear(self, pose) -> bool:
-        """Whether a cart can come up straight from ``approach_m`` behind to the slot of a
-        combine standing at ``pose``, its wheels off standing crop and holes."""
-        xc, yc, tc = pose
+    def _standing_clear_all(self, poses: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether a cart can come up straight from ``approach_m`` behind to the
+        slot of a combine standing at each pose (n, 3), its wheels off standing crop and
+        holes."""
         backs = np.linspace(0.0, self.config.approach_m, 5)
-        poses = np.c_[xc - backs * math.cos(tc), yc - backs * math.sin(tc), np.full(5, tc)]
-        return bool(self._slot_clear(poses).all())
+        x, y, th = (poses[:, k : k + 1] for k in range(3))
+        heading = np.repeat(th, len(backs), axis=1)
+        shifted = np.stack([x - backs * np.cos(th), y - backs * np.sin(th), heading], axis=-1)
+        return self._slot_clear(shifted.reshape(-1, 3)).reshape(len(poses), -1).all(1)
+
+    def _standing_clear(self, pose) -> bool:
+        """:meth:`_standing_clear_all` of one pose."""
+        return bool(self._standing_clear_all(np.asarray([pose], float))[0])
 
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
@@ -634,11 +638,9 @@ class FleetController:
             if not verdict and room_s < cfg.horizon_s:
                 end = min(c.tau + room_s, c.track.t_end)
                 times = np.arange(c.tau + 10.0, end, 5.0)
-                reachable = False
-                for pose in self._track_poses(i, times):
-                    if self._standing_clear(pose):
-                        reachable = True
-                        break
+                reachable = (
+                    times.size and self._standing_clear_all(self._track_poses(i, times)).any()
+                )
                 verdict = not reachable and end < c.track.t_end
         self._wait_check[i] = (w.time_s, verdict)
         return verdict
@@ -804,7 +806,6 @@ class FleetController:
                     plan.travel = travel
                 if wait is None:
                     plan.path = plan.goal = None
-                    self.blocked_calls += 1
                 elif plan.goal is None or math.dist(plan.goal[:2], wait[:2]) > cfg.replan_m:
                     self._plan_aligned(j, wait)
             if plan.path is None:
