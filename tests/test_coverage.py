@@ -182,3 +182,16 @@ def test_casing_keeps_the_auger_side_over_harvested_ground():
     assert auger_side_harvested(plan_harvest(default_field(), 1, pattern="casing")) > 0.85
     with pytest.raises(CoverageError, match="pattern='spiral'"):
         plan_harvest(field, 1, pattern="spiral")
+
+
+@pytest.mark.parametrize("name", ["default", *REAL])
+def test_combines_open_the_field_in_echelon(name):
+    # Each combine's first ring starts beside the last one's start, a ring further in: the
+    # inner one then trails the outer one with the harvested ring on its auger side.
+    field = default_field() if name == "default" else load_field(real(name))
+    plan = plan_harvest(field, 3, pattern="casing")
+    starts = [np.asarray(route.segments[0].xy[0]) for route in plan.routes]
+    assert all(route.segments[0].kind == "headland" for route in plan.routes)
+    for i in (1, 2):
+        gap = float(np.hypot(*(starts[i] - starts[i - 1])))
+        assert gap < 2.5 * plan.swath_width, (i, gap)

@@ -8,7 +8,8 @@ import shapely
 
 from graincart.bench.harvest import run_harvest
 from graincart.cli import main
-from graincart.envs.fleet_setup import HarvestError
+from graincart.envs.fleet_control import FleetController
+from graincart.envs.fleet_setup import HarvestError, build_fleet
 from graincart.field.boundaries import Field
 from graincart.field.coverage import CoverageError
 
@@ -42,6 +43,23 @@ def test_times_and_cart_work_are_consistent(small):
     log = small.world.log
     cart_states = [st for _, kind, _, st in log if kind == "cart"]
     assert cart_states[0] == "staged" and "unloading" in cart_states and "dumping" in cart_states
+
+
+def test_combines_open_the_field_in_echelon_and_keep_their_distance():
+    # Both start at one place, a ring apart; the inner one waits until the outer one is
+    # echelon_m ahead, and never closes in on it (it would unload onto standing crop).
+    field = Field(shapely.box(0.0, 0.0, 300.0, 160.0), "", (0.0, 0.0), "box 300 x 160 m", ())
+    setup = build_fleet(field, combines=2, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(world, staging=setup.staging)
+    echelon = controller.config.echelon_m
+    gaps = []
+    while world.time_s < 300.0:
+        world.step_fleet(*controller.act())
+        gaps.append(math.dist(world.combines[0].pose[:2], world.combines[1].pose[:2]))
+    assert gaps[0] < 0.5 * echelon  # side by side at the start
+    assert min(gaps[round(60.0 / world.control_dt) :]) > 0.8 * echelon
+    assert world.combines[1].tau > world.combines[1].track.t_start + 60.0  # it does go
 
 
 def test_harvest_command_writes_summary_map_and_gantt(tmp_path, capsys):

@@ -48,6 +48,7 @@ class FleetConfig:
 
     call_fill: float = 0.6
     hold_fill: float = 0.8
+    wait_fill: float = 0.3
     full_fill: float = 0.97
     cruise_speed_m_s: float = 6.0
     grid_cell_m: float = 1.0
@@ -78,6 +79,7 @@ class FleetConfig:
     turn_rad: float = 0.35
     straight_s: float = 25.0
     peel_s: float = 12.0
+    echelon_m: float = 35.0
 
 
 def c_cap(world: World) -> float:
@@ -237,6 +239,7 @@ class _CartPlan:
         self.hold = False
         self.flow_kg = 0.0
         self.flow_t = -math.inf
+        self.turning_at = -math.inf
 
 
 class FleetController:
@@ -303,6 +306,9 @@ class FleetController:
             self.waiting[i] = i not in served and c.state != "done" and self._must_wait(i)
             if self.waiting[i]:
                 scales[i] = 0.0  # wait for a cart where one can reach the auger
+        for i in range(len(w.combines)):
+            if self._in_echelon(i):
+                scales[i] = 0.0  # keep its distance behind a combine on the ring outside
         for i, c in enumerate(w.combines):
             if scales[i] == 0.0 and c.state != "done" and not c.held:
                 self.stop_s[i] += w.control_dt
@@ -312,6 +318,23 @@ class FleetController:
             if abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
         return commands, scales
+
+    def _in_echelon(self, i: int) -> bool:
+        """Whether combine i must hold back: a combine of lower index (one ring further
+        out while they open the field) runs less than ``echelon_m`` ahead of it, within one
+        and a half header widths to either side."""
+        w = self.world
+        x, y, th = w.combines[i].pose
+        cs, sn = math.cos(th), math.sin(th)
+        reach = 1.5 * w.vehicles.combine.header_width
+        for other in w.combines[:i]:
+            if other.state == "done":
+                continue
+            dx, dy = other.pose[0] - x, other.pose[1] - y
+            along, across = cs * dx + sn * dy, -sn * dx + cs * dy
+            if -0.5 * reach < along < self.config.echelon_m and abs(across) < reach:
+                return True
+        return False
 
     def _flee(self, j: int) -> tuple[float, float] | None:
         """Drive away, square to its heading, from a combine whose next 12 s pass within
@@ -377,6 +400,8 @@ class FleetController:
         carts in each other's lane, the lower index turns away from the other."""
         if v <= 0.0 or self._must_yield(j):
             return (0.0, turn) if v > 0.0 else (v, turn)
+        if self.plans[j].turning_at == self.world.time_s:
+            return v, turn  # turning round where its circle is clear (see _room_to_turn)
         blocked = self._standing_in_way(j)
         if blocked is None:
             return v, turn
@@ -623,8 +648,9 @@ class FleetController:
 
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
-        and its tank is past ``hold_fill`` or would be full (at its mean intake per track
-        second) before the next place ahead where one can (checked every 5 s)."""
+        and its tank is past ``hold_fill``, or past ``wait_fill`` and would be full (at its
+        mean intake per track second) before the next place ahead where one can (checked
+        every 5 s)."""
         w, c, cfg = self.world, self.world.combines[i], self.config
         checked, verdict = self._wait_check[i]
         if w.time_s - checked < 5.0:
@@ -635,7 +661,7 @@ class FleetController:
             rate = c.harvested_kg / max(c.tau - c.track.t_start, 1.0)
             room_s = (cfg.full_fill * cap - c.tank_kg) / max(rate, 1e-9)
             verdict = c.tank_kg >= cfg.hold_fill * cap
-            if not verdict and room_s < cfg.horizon_s:
+            if not verdict and room_s < cfg.horizon_s and c.tank_kg >= cfg.wait_fill * cap:
                 end = min(c.tau + room_s, c.track.t_end)
                 times = np.arange(c.tau + 10.0, end, 5.0)
                 reachable = (
@@ -724,6 +750,7 @@ class FleetController:
                     return 0.0, 0.0
                 side = math.copysign(1.0, alpha)  # boxed in: turn anyway (counted crop)
             v = 1.5
+            plan.turning_at = now
             return self._command(v, side * v / self.config.turn_radius_m)
         plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
@@ -731,15 +758,26 @@ class FleetController:
     def _room_to_turn(self, pose, side: float) -> bool:
         """Whether a rig at ``pose`` can turn round (half a circle of ``turn_radius_m`` to
         the left, ``side`` = 1, or right) with its tractor and the cart's off-tracking off
-        standing crop and holes."""
+        standing crop and holes, and clear of the other rigs' tractors and carts."""
         r = self.config.turn_radius_m
         half = 0.5 * self.world.vehicles.cart.body_width + self.config.clearance_m
         x, y, th = pose
         cx, cy = x - side * r * math.sin(th), y + side * r * math.cos(th)
         a = th - side * math.pi / 2 + side * np.linspace(0.0, math.pi, 13)[:, None]
         radii = np.array([r - half - 2.0, r, r + half])
-        pts = np.stack([cx + radii * np.cos(a), cy + radii * np.sin(a)], axis=-1)
-        return bool(self.world.crop.free_points(pts.reshape(-1, 2)).all())
+        pts = np.stack([cx + radii * np.cos(a), cy + radii * np.sin(a)], axis=-1).reshape(-1, 2)
+        if not self.world.crop.free_points(pts).all():
+            return False
+        others = [  # the other rigs (not the one whose tractor stands at the pose)
+            xy
+            for u in self.world.carts
+            if math.dist(u.tr[:2], (x, y)) > 1.0
+            for xy in (u.tr[:2], u.ka[:2])
+        ]
+        if not others:
+            return True
+        gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
+        return bool(gaps.min() > half + 2.0)
 
     def _approach(self, j: int, ref) -> tuple[float, float]:
         """Slow pursuit of a standing reference pose (the combine has stopped), aiming at a

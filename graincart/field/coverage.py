@@ -14,7 +14,8 @@ Geometry (all in the field's local metres, shapely):
 * **Lands.** The swaths, in order across the field, split into ``combines`` contiguous lands
   of about equal length. Headland rings go to the combines in turn (outermost ring to
   combine 0, the next to combine 1, ...).
-* **Routes.** Each combine harvests its rings (outermost first), then its land. The next
+* **Routes.** Each combine harvests its rings (outermost first, all starting at one place:
+  the combines open the field in echelon, each a ring further in), then its land. The next
   swath is the one with the shortest Dubins turn (curvature <= 1 / turn radius) that stays on
   the headlands, inside the field and off the holes; the turn is checked against that region.
 
@@ -593,16 +594,17 @@ def _ring_owners(rings, levels, around, swaths, lands) -> list[int]:
     return owner
 
 
-def _drive_rings(segments, pose, todo, rings, radius, field_ground, either_way=False):
+def _drive_rings(segments, pose, todo, rings, radius, field_ground, either_way=False, start=None):
     """Append the rings ``todo`` (in order) to ``segments`` from ``pose``; each is joined
     3-8 radii ahead of the nearest point by the shortest lane change (S-bend) that keeps the
     header in the field and off the holes (``field_ground``), in the ring's direction or,
-    with ``either_way``, the other way round if that is shorter. Returns the final pose and
-    the last ring's polyline (it ends where it started)."""
+    with ``either_way``, the other way round if that is shorter. Without a ``pose`` the
+    first ring starts at its point nearest ``start`` (a Point; None: the ring's own start).
+    Returns the final pose and the last ring's polyline (it ends where it started)."""
     xy = None
     for k in todo:
         if pose is None:
-            xy = _ring_from(rings[k], 0.0)
+            xy = _ring_from(rings[k], 0.0 if start is None else rings[k].project(start))
         else:
             ways = [rings[k], LineString(rings[k].coords[::-1])] if either_way else [rings[k]]
             best = None
@@ -856,7 +858,9 @@ def _route(
     field_region,
     pattern: str,
 ) -> CombineRoute:
-    """Combine ``index``: its outer rings (outermost first), then its land's swaths, each
+    """Combine ``index``: its outer rings (outermost first, the first one from its point
+    nearest the start of the fleet's outermost ring, so that the combines open the field
+    in echelon), then its land's swaths, each
     next swath the one with the shortest turn on the headlands or its harvested swaths.
     The rings round a hole are harvested (outermost first) when the combine first comes
     within 1.5 swath widths of them, so that it never crosses standing crop to reach them."""
@@ -874,7 +878,11 @@ def _route(
     inner = [k for k in range(len(rings)) if around[k] < 0 and levels[k] == top]
     ground = _Ground(region, width)
     in_field = _Ground(field_region, width)
-    pose, ring_xy = _drive_rings(segments, None, outer, rings, radius, in_field)
+    outermost = min(
+        (k for k in range(len(rings)) if around[k] < 0), key=lambda k: levels[k], default=None
+    )
+    start = None if outermost is None else Point(rings[outermost].coords[0])
+    pose, ring_xy = _drive_rings(segments, None, outer, rings, radius, in_field, start=start)
     cells = _cells(land, swaths, bands, theta)
     order = _casing_order if pattern == "casing" else _skip_order
     wanted = _casing_headings(cells) if pattern == "casing" else {}
