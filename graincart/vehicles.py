@@ -166,6 +166,7 @@ class Tractor:
         hitch_offset: drawbar hitch point behind the rear axle for the off-axle mount [m].
         max_steer: steering limit |psi| (eq. 13: pi/3) [rad].
         max_speed: road speed limit [m/s].
+        max_reverse_speed: reversing speed limit [m/s] (fleet world only).
         max_yaw_rate: yaw-rate command limit for the differential-drive model [rad/s].
         max_accel: traction-limited acceleration [m/s^2].
         mass_kg: operating mass [kg].
@@ -179,6 +180,7 @@ class Tractor:
     hitch_offset: float
     max_steer: float = math.pi / 3
     max_speed: float = 8.0
+    max_reverse_speed: float = 1.5
     max_yaw_rate: float = 0.8
     max_accel: float = 1.5
     mass_kg: float = 9000.0
@@ -445,7 +447,7 @@ def lab(**changes) -> VehicleSet:
 
 _UNSCALED = {"max_steer"}
 _MASS = ("_kg",)
-_SPEED = {"max_speed"}
+_SPEED = {"max_speed", "max_reverse_speed"}
 
 
 def _scaled(obj, s: float):

@@ -8,7 +8,14 @@ import pytest
 import shapely
 
 from graincart.envs.crop import CropGrid
-from graincart.envs.world import CART_TRANSITIONS, TYRE_WIDTH_M, Truck, World, WorldError
+from graincart.envs.world import (
+    CART_TRANSITIONS,
+    TYRE_WIDTH_M,
+    Truck,
+    World,
+    WorldError,
+    wrap_angle,
+)
 from graincart.field.trajectory import Trajectory
 from graincart.vehicles import preset
 
@@ -73,6 +80,31 @@ def test_two_carts_driven_into_each_other_count_a_collision():
             break
     assert world.state().collisions >= 1
     assert world.state(0, 0).tractor_x < 15.0  # it met the other head-on, about half way
+
+
+def test_fleet_tractors_reverse_up_to_their_limit_and_the_pair_does_not():
+    vehicles = preset("full-scale")
+    back = vehicles.tractor.max_reverse_speed
+    world = World(
+        vehicles,
+        [straight(y0=-200.0)],
+        cart_starts=((0.0, 0.0, 0.0), (0.0, 40.0, 0.0)),
+        unload_start_s=math.inf,
+    )
+    world.reset(0)
+    for _ in range(200):  # 20 s: one reverses (asked for more than its limit), one stands
+        world.step_fleet([(-5.0, 0.0), (0.0, 0.0)], [1.0])
+    x0, y0, th0 = world.carts[0].tr[:3]
+    assert x0 == pytest.approx(-back * 20.0, abs=0.1 * back * 20.0)  # backed, not faster
+    assert abs(y0) < 0.05 and abs(th0) < 0.01  # straight back, the cart pushed in line
+    assert abs(wrap_angle(world.carts[0].ka[2] - th0)) < 0.01
+    assert world.carts[1].tr[0] == pytest.approx(0.0, abs=1e-6)
+    pair = World(vehicles, straight(), start_perturbation=0.0, unload_start_s=math.inf)
+    pair.reset(0)
+    x_start = pair.carts[0].tr[0]
+    for _ in range(50):
+        pair.step(-2.0, 0.0)  # the single pair's (GrainCart-v0's) tractor only goes forward
+    assert pair.carts[0].tr[0] >= x_start - 1e-9
 
 
 def test_header_cuts_its_width_and_the_tank_fills_with_the_yield():

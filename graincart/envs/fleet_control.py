@@ -21,6 +21,11 @@ carts through their unload cycle (``world.set_cart_state``):
   cart fills (front-to-back fill); the combine's auger runs in ``auto`` mode (only over a
   bin). Full, or the tank empty, the cart drops back and out before heading to a truck.
 * **Trucks.** The cart drives to the nearest truck that is there, dumps, and stages.
+* **Between machines.** Combines open the field in echelon: one holds while a combine of
+  lower index runs less than ``echelon_m`` ahead of it. Carts give way to moving carts in
+  front, stop for standing ones in their lane, turn round only where the circle is clear,
+  and a cart held ``jam_s`` by a standing cart in front reverses ``backoff_m`` straight
+  back where there is room (the fleet world's tractors may reverse), then plans again.
 """
 
 from __future__ import annotations
@@ -80,6 +85,11 @@ class FleetConfig:
     straight_s: float = 25.0
     peel_s: float = 12.0
     echelon_m: float = 35.0
+    jam_m: float = 12.0
+    jam_s: float = 6.0
+    backoff_m: float = 8.0
+    reverse_speed_m_s: float = 1.0
+    reverse_hitch_rad: float = 0.3
 
 
 def c_cap(world: World) -> float:
@@ -240,6 +250,8 @@ class _CartPlan:
         self.flow_kg = 0.0
         self.flow_t = -math.inf
         self.turning_at = -math.inf
+        self.jam_since: float | None = None
+        self.back_from: tuple[float, float] | None = None
 
 
 class FleetController:
@@ -295,6 +307,10 @@ class FleetController:
                 commands[j] = flee
             else:
                 commands[j] = self._give_way(j, v, turn)
+        for j in range(len(w.carts)):
+            back = self._back_off(j, commands[j])
+            if back is not None:
+                commands[j] = back
         scales = [1.0] * len(w.combines)
         served = set()
         for plan, unit in zip(self.plans, w.carts, strict=True):
@@ -318,6 +334,79 @@ class FleetController:
             if abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
         return commands, scales
+
+    def _blocker(self, j: int) -> int | None:
+        """The other cart whose tractor or cart stands within ``jam_m`` in front of tractor
+        j, if it is not dumping or unloading (waiting for those is right); None if none."""
+        carts = self.world.carts
+        for k, other in enumerate(carts):
+            if k == j or other.state in ("dumping", "unloading"):
+                continue
+            if math.hypot(*other.tr[3:5]) < MOVING_M_S and self._ahead(j, k, self.config.jam_m):
+                return k
+        return None
+
+    def _room_behind(self, j: int) -> bool:
+        """Whether cart j can reverse ``backoff_m`` straight back: the strip behind its bin
+        is off standing crop and holes, ``clearance_m`` from the other rigs and combines."""
+        w, cfg = self.world, self.config
+        unit, cart = w.carts[j], w.vehicles.cart
+        xk, yk, tk = unit.ka[:3]
+        rear = w._bcx - 0.5 * cart.bin_length
+        backs = rear - np.arange(0.0, cfg.backoff_m + 2.0 + 1e-9, 1.0)
+        lateral = np.linspace(-0.5 * cart.body_width, 0.5 * cart.body_width, 3)
+        b, lat = np.meshgrid(backs, lateral)
+        pts = np.c_[
+            (xk + b * math.cos(tk) - lat * math.sin(tk)).ravel(),
+            (yk + b * math.sin(tk) + lat * math.cos(tk)).ravel(),
+        ]
+        if not w.crop.free_points(pts).all():
+            return False
+        others = [xy for k, u in enumerate(w.carts) if k != j for xy in (u.tr[:2], u.ka[:2])]
+        others += [c.pose[:2] for c in w.combines]
+        if not others:
+            return True
+        gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
+        return bool(gaps.min() > 0.5 * cart.body_width + cfg.clearance_m + 2.0)
+
+    def _can_reverse(self, j: int) -> bool:
+        """Whether cart j may reverse now: its hitch within ``reverse_hitch_rad`` of
+        straight (reversing makes it grow) and room behind (:meth:`_room_behind`)."""
+        unit = self.world.carts[j]
+        hitch = abs(wrap_angle(unit.tr[2] - unit.ka[2]))
+        return hitch < self.config.reverse_hitch_rad and self._room_behind(j)
+
+    def _back_off(self, j: int, command: tuple[float, float]) -> tuple[float, float] | None:
+        """Cart j's reversing command, or None. A cart held for ``jam_s`` by a standing cart
+        in front (:meth:`_blocker`) reverses straight back ``backoff_m`` where there is room
+        (:meth:`_room_behind`) and its hitch stays within half its limit, then plans again;
+        of two that block each other, the higher index backs (the lower if only it has
+        room)."""
+        w, plan, unit, cfg = self.world, self.plans[j], self.world.carts[j], self.config
+        now = w.time_s
+        if unit.state in ("unloading", "departing", "dumping", "staged"):
+            plan.jam_since, plan.back_from = None, None
+            return None
+        straight = self._can_reverse(j)
+        if plan.back_from is not None:
+            moved = math.dist(unit.tr[:2], plan.back_from)
+            if moved < cfg.backoff_m and straight:
+                return -cfg.reverse_speed_m_s, 0.0
+            plan.back_from, plan.jam_since, plan.path, plan.goal = None, None, None, None
+            return None
+        k = self._blocker(j) if command[0] <= 0.0 or math.hypot(*unit.tr[3:5]) < 0.1 else None
+        if k is None:
+            plan.jam_since = None
+            return None
+        if plan.jam_since is None:
+            plan.jam_since = now
+        if now - plan.jam_since < cfg.jam_s or not straight:
+            return None
+        mutual = self._blocker(k) == j
+        if mutual and j < k and self._room_behind(k):
+            return None  # k backs
+        plan.back_from = tuple(unit.tr[:2])
+        return -cfg.reverse_speed_m_s, 0.0
 
     def _in_echelon(self, i: int) -> bool:
         """Whether combine i must hold back: a combine of lower index (one ring further
@@ -352,6 +441,8 @@ class FleetController:
                         nx, ny = -nx, -ny
                     x, y, th = unit.tr[:3]
                     alpha = wrap_angle(math.atan2(ny, nx) - th)
+                    if abs(alpha) > 0.6 * math.pi and self._can_reverse(j):
+                        return -self.config.reverse_speed_m_s, 0.0  # the way out is behind
                     v = self.speed if abs(alpha) < math.pi / 2 else 2.0
                     return self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
         return None
@@ -744,6 +835,8 @@ class FleetController:
             if not self._room_to_turn(unit.tr[:3], side):
                 side = -side
             if not self._room_to_turn(unit.tr[:3], side):
+                if self._can_reverse(j):
+                    return -self.config.reverse_speed_m_s, 0.0  # back up to make room
                 if plan.stuck_since is None:
                     plan.stuck_since = now
                 if now - plan.stuck_since < self.config.stuck_s:
@@ -883,6 +976,11 @@ class FleetController:
                 v, turn = self._follow_slot(j, ref, v_ref, w_ref)
                 if w.gaps[i][j] < cfg.min_gap_m and v > v_ref:
                     v = v_ref  # closing in on the combine: no faster than it
+                th = unit.tr[2]
+                for k, other in enumerate(w.carts):
+                    if k != j and self._ahead(j, k, cfg.cart_keepout_m):
+                        along = other.tr[3] * math.cos(th) + other.tr[4] * math.sin(th)
+                        v = min(v, max(along, 0.0))  # a rig in front: no faster than it
                 return v, turn
         if state == "departing":
             i = plan.combine

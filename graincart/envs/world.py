@@ -864,11 +864,13 @@ class World:
         """
         if self._space is None:
             raise RuntimeError("World.step() called before World.reset()")
-        self.step_fleet([(speed, turn)] * len(self.carts), [speed_scale] * len(self.combines))
+        command = (max(speed, 0.0), turn)  # forward only (the fleet's tractors may reverse)
+        self.step_fleet([command] * len(self.carts), [speed_scale] * len(self.combines))
 
     def step_fleet(self, commands, speed_scales) -> None:
         """Advance one control period: ``commands[j]`` = (speed, turn) of tractor j (as
-        :meth:`step`), ``speed_scales[i]`` the track-time rate of combine i (>= 0)."""
+        :meth:`step`, but a tractor may reverse: speed clipped to [-max_reverse_speed,
+        max_speed]), ``speed_scales[i]`` the track-time rate of combine i (>= 0)."""
         if self._space is None:
             raise RuntimeError("World.step() called before World.reset()")
         if len(commands) != len(self.carts) or len(speed_scales) != len(self.combines):
@@ -877,12 +879,13 @@ class World:
                 f"scales needed, got {len(commands)} and {len(speed_scales)}"
             )
         v_max, limit = self.vehicles.tractor.max_speed, self._turn_limit
+        v_back = self.vehicles.tractor.max_reverse_speed
         for unit, (speed, turn) in zip(self.carts, commands, strict=True):
             if not math.isfinite(speed + turn):
                 raise ValueError(
                     f"World.step: speed and turn must be finite, got speed={speed}, turn={turn}"
                 )
-            command = (min(max(speed, 0.0), v_max), _clip(turn, limit))
+            command = (min(max(speed, -v_back), v_max), _clip(turn, limit))
             if self.delay_steps:
                 unit.queue.append(command)
                 command = unit.queue.popleft()
