@@ -7,6 +7,11 @@ tractor's reference (eqs 10-12, 18-29) and, each step, turns the Samson control 
 (eqs 30-33, k1 = k2 = k3 = 0.5) on the tractor's GNSS fix and heading into the env's
 action. It has the ``predict`` signature of a stable-baselines3 model so the benchmark
 treats both the same way.
+
+The unload-cycle tasks (``task=`` "approach", "depart", "even-fill") add the manoeuvres of
+:mod:`graincart.agents.manoeuvres` round the formation: a route and a merge into the slot,
+a peel away once the auger stops, the slot shifted so the spout meets the moving aim point.
+The formation reference stands while the combine waits with a full tank.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from graincart.agents import manoeuvres
 from graincart.planners.formation import FormationPlan, PlannerConfig, plan_formation
+from graincart.planners.routes import RouteError
 from graincart.planners.tracking import SamsonGains, VehicleReference, samson_control
 
 #: Receding windows for field-length tracks: 100 m planned, 50 m committed, 1 m samples.
@@ -107,13 +114,90 @@ class FlatnessPlannerPolicy:
             omega=s.tractor.yaw_rate,
         )
 
+        task = getattr(base, "task", None)
+        self.task_name = getattr(getattr(task, "scenario", None), "task", "follow")
+        self._phase = None  # the cycle manoeuvre under way, set at each episode's start
+        self._last_time = math.inf
+
+    def _slot(self, tau: float):
+        """(pose, v, w) of the formation's tractor reference at track time ``tau`` (v and w
+        zero while the combine waits with a full tank); even-fill: shifted so that the spout
+        meets the aim point."""
+        x, y, th, v, w = self.reference.at(tau)
+        if self.env.world.combines[0].state == "idle":
+            v = w = 0.0
+        pose = (x, y, th)
+        if self.task_name == "even-fill":
+            back = self.env.task.aim_x() - self.vehicles.cart.bin_center_x
+            pose = manoeuvres.shifted(pose, back, 0.0)
+        return pose, v, w
+
+    def _cycle_reference(self, st, pose):
+        """(pose, v, w) to track in an unload-cycle task, or None to track the slot."""
+        task, t = self.env.task, st.time_s
+        scale = getattr(task, "scale", 1.0)
+        if t < self._last_time:  # a new episode
+            self._phase = None
+            if self.task_name == "approach":
+                try:
+                    route = manoeuvres.approach_route(
+                        task, pose, lambda tau: self._slot(tau)[0], scale
+                    )
+                except RouteError as err:
+                    raise PlannerPolicyError(f"approach: {err}") from None
+                cruise = manoeuvres.CRUISE_M_S * math.sqrt(scale)
+                ref = manoeuvres.timed_route(route, t, 0.0, st.combine_speed, cruise)
+                self._phase = ("route", ref)
+        self._last_time = t
+        if self.task_name == "depart" and self._phase is None and task.released():
+            try:
+                route = manoeuvres.peel_route(task, pose, scale)
+            except RouteError as err:
+                raise PlannerPolicyError(f"depart: {err}") from None
+            cruise = st.combine_speed + 1.0
+            ref = manoeuvres.timed_route(route, t, max(st.tractor_v, 0.5), 0.0, cruise)
+            self._phase = ("peel", ref)
+        if self._phase is None:
+            return None
+        kind, plan = self._phase
+        if kind == "merge":
+            if plan.done(t):
+                self._phase = None
+                return None
+            return plan.reference(t, *self._slot(st.tau))
+        if kind == "route" and t >= plan.t[-1]:  # arrived behind the slot: merge or dock
+            slot = self._slot(st.tau)[0]
+            merge = manoeuvres.Merge.start(t, pose, slot, scale)
+            tau_full = task.full_tank_tau()
+            if tau_full < st.tau + merge.seconds + 2.0:  # the combine stops first: dock
+                dock = manoeuvres.dock_reference(
+                    t, pose, max(st.tractor_v, 0.0), self._slot(tau_full)[0], self.vehicles
+                )
+                self._phase = ("dock", dock)
+            else:
+                self._phase = ("merge", merge)
+            return self._cycle_reference(st, pose)
+        if kind == "dock" and (t >= plan.t[-1] or st.spout_inside):
+            self._phase = None
+            return None
+        x, y, th, v, w = plan.at(min(t, plan.t[-1]))
+        return (x, y, th), (v if t < plan.t[-1] else 0.0), w
+
     def action(self) -> np.ndarray:
         """The action for the env's current state."""
         st = self.env.world.state()
         tr = self.vehicles.tractor
-        x_ref, y_ref, th_ref, v_ref, w_ref = self.reference.at(st.tau)
         pose = (st.gnss[2], st.gnss[3], st.tractor_theta)
-        v, omega = samson_control(pose, (x_ref, y_ref, th_ref), v_ref, w_ref, self.gains)
+        target = None if self.task_name == "follow" else self._cycle_reference(st, pose)
+        gains = self.gains
+        if target is None:
+            (x_ref, y_ref, th_ref), v_ref, w_ref = self._slot(st.tau)
+        else:
+            (x_ref, y_ref, th_ref), v_ref, w_ref = target
+            gains = manoeuvres.MANOEUVRE_GAINS
+        if self.task_name != "follow":  # routes and the pymunk angle may differ by 2 pi k
+            th_ref = pose[2] + math.remainder(float(th_ref) - pose[2], 2.0 * math.pi)
+        v, omega = samson_control(pose, (x_ref, y_ref, th_ref), v_ref, w_ref, gains)
         v = float(np.clip(v, 0.0, tr.max_speed))
         if self.vehicles.tractor_model == "car":
             steer = math.atan2(float(omega) * tr.wheelbase, max(v, 1e-3))

@@ -145,6 +145,30 @@ def _builtin_scenarios() -> list[Scenario]:
             {**paper, "mount": "off_axle"},
         ),
     ]
+    scenarios += [
+        Scenario(
+            "approach",
+            1,
+            "unload cycle: the cart starts staged at rest 50-150 m away on harvested ground "
+            "(seeded) and must merge before the auger (auto) unloads; a full tank stops the "
+            "combine",
+            {"trajectory": "straight", "task": "approach", "initial_tank_fill": 0.96},
+        ),
+        Scenario(
+            "depart",
+            1,
+            "unload cycle: the cart fills in formation, then must peel away 15 m clear of the "
+            "combine over harvested ground, not in front of it",
+            {"trajectory": "straight", "task": "depart"},
+        ),
+        Scenario(
+            "even-fill",
+            1,
+            "unload cycle: the spout's aim point moves along the bin front to back as the tank "
+            "empties; scored on the evenness of the fill",
+            {"trajectory": "straight", "task": "even-fill"},
+        ),
+    ]
     if MONTANA_2014.is_file():
         scenarios += [
             Scenario(

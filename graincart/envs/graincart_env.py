@@ -5,11 +5,11 @@ from __future__ import annotations
 import gymnasium as gym
 
 from graincart.envs.task import (
-    FormationTask,
     Scenario,
     box,
     check_render_mode,
     checked_action,
+    make_task,
     tractor_observation_names,
     weighted,
 )
@@ -183,7 +183,7 @@ class GrainCartEnv(gym.Env):
     def __init__(self, render_mode: str | None = None, **kwargs):
         check_render_mode(render_mode, self.metadata)
         self.scenario = Scenario.from_kwargs(type(self).__name__, kwargs)
-        self.task = FormationTask(self.scenario)
+        self.task = make_task(self.scenario)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
         n = len(tractor_observation_names(self.scenario.preview_points))

@@ -153,6 +153,11 @@ class GrainCartParallelEnv(ParallelEnv):
         own = ("combine_speed_range", "combine_reward_weights", "max_cycles")
         check_render_mode(render_mode, self.metadata)
         self.scenario = Scenario.from_kwargs(type(self).__name__, kwargs, own)
+        if self.scenario.task != "follow":
+            raise ValueError(
+                f"{type(self).__name__}: task={self.scenario.task!r} is a GrainCart-v0 task; "
+                "the two-agent env runs task='follow' only"
+            )
         try:
             lo, hi = (float(x) for x in combine_speed_range)
         except (TypeError, ValueError):

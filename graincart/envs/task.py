@@ -23,6 +23,18 @@ from graincart.vehicles import VehicleSet, preset
 
 TRAJECTORIES = ("finishing-pass", "straight", "headland-turn", "s-curve", "speed-changes")
 """Named synthetic combine paths (generated for the full-scale combine)."""
+TASKS = ("follow", "approach", "depart", "even-fill")
+"""The single-pair tasks (``task=``): follow in formation from a start in formation (the
+paper's), and the unload-cycle tasks of :mod:`graincart.envs.cycle`."""
+CYCLE_METRICS = (
+    "combine_idle_s",
+    "crop_run_over_m2",
+    "merge_time_s",
+    "depart_time_s",
+    "fill_evenness",
+)
+"""Unload-cycle readouts in every info and ``episode_metrics``: None where the task does not
+define them (see :meth:`FormationTask.cycle_metrics`)."""
 JACKKNIFE_RAD = math.pi / 2
 """|hitch angle| beyond which the episode ends as a jackknife [rad] (Lamiraux-Laumond)."""
 SPOUT_SCALE_RADII = 4.0
@@ -150,6 +162,7 @@ class Scenario:
     reward_weights: dict[str, float] | None = field(default=None, hash=False)
     preview_points: int = 5
     preview_dt: float = 1.0
+    task: str = "follow"
 
     @classmethod
     def from_kwargs(cls, owner: str, kwargs: dict, extra: tuple[str, ...] = ()) -> Scenario:
@@ -165,6 +178,8 @@ class Scenario:
         return cls(**kwargs)
 
     def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task={self.task!r}: expected one of {TASKS}")
         k = self.preview_points
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k <= 50:
             raise ValueError(f"preview_points must be an int in [0, 50], got {k!r}")
@@ -340,6 +355,7 @@ class FormationTask:
             actuation_delay=scenario.actuation_delay,
             wheel_slip=scenario.wheel_slip,
             start_perturbation=scenario.start_perturbation,
+            **self.world_options(trajectory),
         )
         self.weights = check_weights(
             "reward_weights", scenario.reward_weights, TRACTOR_REWARD_WEIGHTS
@@ -357,9 +373,34 @@ class FormationTask:
         self.state: WorldState | None = None
         self._renderer = None
 
+    def world_options(self, trajectory: Trajectory) -> dict:
+        """Extra :class:`World` keywords of the task (the unload-cycle tasks' crop grid,
+        start and auger); none for following."""
+        del trajectory
+        return {}
+
     @property
     def trajectory(self) -> Trajectory:
         return self.world.trajectory
+
+    def aim_x(self) -> float:
+        """Where along the cart the spout should aim now, x in the cart body frame [m]: the
+        bin centre (the even-fill task moves it)."""
+        return self.vehicles.cart.bin_center_x
+
+    def aim_distance(self) -> float:
+        """Spout to the aim point [m] (the bin centre: ``state.spout_to_cart_m``)."""
+        return self.state.spout_to_cart_m
+
+    def cycle_metrics(self) -> dict:
+        """The :data:`CYCLE_METRICS` so far, None where the task does not define them:
+        ``combine_idle_s`` (the combine held with a full tank) and ``crop_run_over_m2``
+        (tractor and cart wheels on standing crop) need the crop grid of the approach and
+        depart tasks; ``merge_time_s`` (approach: first time the spout is over the bin),
+        ``depart_time_s`` (depart: from the auger's stop to the cart's departure) and
+        ``fill_evenness`` (even-fill: 1 - total-variation distance of the bin's fill profile
+        from a level fill, in [0, 1])."""
+        return dict.fromkeys(CYCLE_METRICS)
 
     # ------------------------------------------------------------------ stepping
     def reset(self, rng: np.random.Generator) -> None:
@@ -453,7 +494,7 @@ class FormationTask:
         xc, yc, xt, yt = s.gnss
         ct, st = math.cos(s.tractor_theta), math.sin(s.tractor_theta)
         ck, sk = math.cos(s.cart_theta), math.sin(s.cart_theta)
-        l, b, bin_x = v.cart.hitch_length, v.hitch_offset, v.cart.bin_center_x
+        l, b, bin_x = v.cart.hitch_length, v.hitch_offset, self.aim_x()
         kx, ky = xt - b * ct - l * ck - xc, yt - b * st - l * sk - yc
         cc, sc = math.cos(s.combine_theta), math.sin(s.combine_theta)
         spout_x, spout_y = v.combine.spout_x, v.combine.spout_y
@@ -564,7 +605,7 @@ class FormationTask:
         """
         s = self.state
         return {
-            "formation": max(1.0 - s.spout_to_cart_m * self._spout_scale, 0.0),
+            "formation": max(1.0 - self.aim_distance() * self._spout_scale, 0.0),
             "inside": float(s.spout_inside),
             "transfer": self._transfer,
             "spill": self._spill,
@@ -607,12 +648,14 @@ class FormationTask:
             "cart_error_y_m": ey,
             "end_reason": self.end_reason,
             "reward_terms": terms,
-            "episode_metrics": self.episode_metrics(),
+            **(cycle := self.cycle_metrics()),
+            "episode_metrics": self.episode_metrics(cycle),
         }
 
-    def episode_metrics(self) -> dict:
+    def episode_metrics(self, cycle: dict | None = None) -> dict:
         """Summary of the episode so far (complete on its last step); the two ratios are
-        None until grain has moved or the auger has run."""
+        None until grain has moved or the auger has run; with the :data:`CYCLE_METRICS`
+        (``cycle``: already computed this step)."""
         s, m = self.state, self._m
         n = max(m["steps"], 1)
         moved = s.transferred_kg + s.spilled_kg
@@ -637,6 +680,7 @@ class FormationTask:
             "hitch_violation_frac": m["hitch_violations"] / n,
             "rms_cart_error_m": math.sqrt(m["cart_error_sq"] / n),
             "max_cart_error_m": m["cart_error_max"],
+            **(self.cycle_metrics() if cycle is None else cycle),
             "end_reason": self.end_reason,
         }
 
@@ -719,3 +763,13 @@ _GRAIN_NAMES = ("tank_fill", "cart_fill", "unloading")
 
 def _preview_names(k: int) -> list[str]:
     return [f"preview_{i}_{axis}" for i in range(1, k + 1) for axis in "xy"]
+
+
+def make_task(scenario: Scenario) -> FormationTask:
+    """The task of ``scenario.task``: :class:`FormationTask` for ``"follow"``, else the
+    unload-cycle task of :mod:`graincart.envs.cycle`."""
+    if scenario.task == "follow":
+        return FormationTask(scenario)
+    from graincart.envs.cycle import CYCLE_TASKS  # they build on this module
+
+    return CYCLE_TASKS[scenario.task](scenario)

@@ -805,6 +805,13 @@ class World:
             self._record("cart", j, unit.state)
         self._measure()
 
+    def stage(self, cart: int, pose) -> None:
+        """From the next :meth:`reset` on, start tractor-cart ``cart`` at the tractor pose
+        (x, y, theta) [m, rad], at rest with the cart straight behind (a seeded staging)."""
+        starts = list(self.cart_starts)
+        starts[cart] = tuple(pose)
+        self.cart_starts = _check_starts(starts, len(self.trajectories))
+
     def _perturbed_start(self, track: TrackTable):
         """A cart start in formation at ``track``'s start (see :meth:`reset`)."""
         v = self.vehicles
