@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from graincart.bench.metrics import METRICS, EpisodeAccumulator, MetricsError
+from graincart.bench.metrics import CYCLE_KEYS, METRICS, EpisodeAccumulator, MetricsError
 from graincart.bench.results import (
     SCHEMA_VERSION,
     ResultsError,
@@ -152,6 +152,7 @@ def test_episode_without_unloading_reports_none_not_nan():
         "spout_inside_frac",
         "transferred_pct",
         "spilled_pct",
+        *CYCLE_KEYS,  # no unload-cycle task: the info has none of them
     }
     assert all(math.isfinite(value) for value in metrics.values() if value is not None)
 
@@ -279,7 +280,7 @@ def _broken(mutate):
         (lambda r: r.update(extra=1), r"unknown field\(s\) \['extra'\]"),
         (lambda r: r.update(seed="0"), r"field 'seed' must be an int >= 0, got '0' \(str\)"),
         (lambda r: r.update(episode=True), r"field 'episode' must be an int >= 0"),
-        (lambda r: r.update(schema_version=1), r"'schema_version' must be 3"),
+        (lambda r: r.update(schema_version=1), r"'schema_version' must be 4"),
         (lambda r: r["metrics"].update(collisions="1"), r"'metrics.collisions' must be a number"),
         (lambda r: r.update(command="graincart bench"), r"'command' must be a non-empty list"),
         (lambda r: r.update(created="2024-05-01T12:00:00"), r"'created' must be an ISO 8601"),
@@ -339,13 +340,25 @@ def test_read_results_takes_several_folders_and_finds_duplicates_across_them(tmp
         read_results([tmp_path / "a", tmp_path / "b"])
 
 
+def test_a_version_3_file_reads_as_version_4_without_the_cycle_metrics(tmp_path):
+    old = _result()
+    old["schema_version"] = 3
+    for key in CYCLE_KEYS:
+        del old["metrics"][key]
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    (result,) = read_results(tmp_path)
+    assert result["schema_version"] == SCHEMA_VERSION
+    assert {key: result["metrics"][key] for key in CYCLE_KEYS} == dict.fromkeys(CYCLE_KEYS)
+    assert result["metrics"]["transferred_kg"] == old["metrics"]["transferred_kg"]
+
+
 def test_a_version_2_file_reads_as_version_3_without_a_training_seed(tmp_path):
     old = _result()
     old["schema_version"] = 2
     del old["policy"]["train_seed"]
     (tmp_path / "old.json").write_text(json.dumps(old))
     (result,) = read_results(tmp_path)
-    assert result["schema_version"] == SCHEMA_VERSION == 3
+    assert result["schema_version"] == SCHEMA_VERSION == 4
     assert result["policy"] == {
         "name": "planner",
         "kind": "planner",

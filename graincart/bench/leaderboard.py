@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from graincart.bench.metrics import METRICS
+from graincart.bench.metrics import CYCLE_KEYS, METRICS
 from graincart.bench.results import SCHEMA_VERSION, run_key, validate_result
 from graincart.bench.stats import (
     StatsError,
@@ -55,6 +55,14 @@ MAIN_METRICS = (
 CHART_METRICS = ("transferred_pct", "spilled_pct", "collisions")
 """Metrics charted per scenario (a subset of :data:`MAIN_METRICS`)."""
 
+
+def _scenario_metrics(by_policy: Mapping[str, _Entry]) -> tuple[str, ...]:
+    """:data:`MAIN_METRICS` and the unload-cycle metrics (:data:`CYCLE_KEYS`) some entry of
+    the scenario defines."""
+    cycle = [m for m in CYCLE_KEYS if any(e.seed_values(m).size for e in by_policy.values())]
+    return (*MAIN_METRICS, *cycle)
+
+
 SCORE_METRIC = "transferred_kg"
 """Metric normalised to the baseline for the aggregate IQM: grain delivered into the cart. It
 falls with spills and with episodes cut short by a collision or jackknife (unlike
@@ -78,7 +86,16 @@ ACCURACY_NOTE = (
 )
 ACCURACY_CHART = "aggregate_accuracy_iqm.png"
 SCORE_DECIMALS = 3
-_DECIMALS_BY_UNIT = {"%": 1, "m": 2, "kg": 0, "s": 1, "ms": 2, "count": 2, "fraction": 3}
+_DECIMALS_BY_UNIT = {
+    "%": 1,
+    "m": 2,
+    "m^2": 1,
+    "kg": 0,
+    "s": 1,
+    "ms": 2,
+    "count": 2,
+    "fraction": 3,
+}
 _ARROW = {True: "↑", False: "↓", None: ""}
 
 
@@ -403,12 +420,13 @@ def _scenario_lines(
 ) -> list[str]:
     """One scenario's section: description, metrics table, chart and reproduce commands."""
     by_policy = board.entries[scenario]
+    metrics = _scenario_metrics(by_policy)
     rows = [
         [
             _code(policy),
             board.kinds[policy],
             by_policy[policy].units_label(),
-            *(_metric_cell(by_policy[policy], m, intervals[policy][m]) for m in MAIN_METRICS),
+            *(_metric_cell(by_policy[policy], m, intervals[policy][m]) for m in metrics),
         ]
         for policy in intervals
     ]
@@ -432,8 +450,8 @@ def _scenario_lines(
         f"{_code(json.dumps(description['env_kwargs'], sort_keys=True))}.",
         "",
         *_table(
-            ["Policy", "Kind", "Seeds", *map(_metric_label, MAIN_METRICS)],
-            ["---", "---", "---:", *["---:"] * len(MAIN_METRICS)],
+            ["Policy", "Kind", "Seeds", *map(_metric_label, metrics)],
+            ["---", "---", "---:", *["---:"] * len(metrics)],
             rows,
         ),
         "",
@@ -624,7 +642,10 @@ def render_leaderboard(
     for scenario, chart_file in chart_files.items():
         by_policy = board.entries[scenario]
         intervals = {
-            policy: {metric: _seed_interval(by_policy[policy], metric) for metric in MAIN_METRICS}
+            policy: {
+                metric: _seed_interval(by_policy[policy], metric)
+                for metric in _scenario_metrics(by_policy)
+            }
             for policy in _ordered(by_policy, baseline_policy)
         }
         _scenario_chart(chart_dir / chart_file, scenario, intervals, colours)

@@ -74,7 +74,32 @@ METRICS: dict[str, MetricSpec] = {
         "ms", "mean wall-clock time to compute one action (per step, not time-weighted)", False
     ),
     "episode_length_s": MetricSpec("s", "simulated episode length: sum of control periods", None),
+    "combine_idle_s": MetricSpec(
+        "s", "time the combine stood with a full tank (approach, depart: crop-grid tasks)", False
+    ),
+    "crop_run_over_m2": MetricSpec(
+        "m^2", "standing crop under tractor and cart wheels (approach, depart)", False
+    ),
+    "merge_time_s": MetricSpec(
+        "s", "approach: time from the staged start until the spout is over the bin", False
+    ),
+    "depart_time_s": MetricSpec(
+        "s", "depart: time from the auger's stop until the cart is 15 m clear", False
+    ),
+    "fill_evenness": MetricSpec(
+        "fraction", "even-fill: 1 - total-variation distance of the bin's fill from level", True
+    ),
 }
+
+CYCLE_KEYS = (
+    "combine_idle_s",
+    "crop_run_over_m2",
+    "merge_time_s",
+    "depart_time_s",
+    "fill_evenness",
+)
+"""Unload-cycle metrics: read from the last step's info as they are (None where the task
+does not define them, or the info has no such key)."""
 
 _FLOAT_KEYS = (
     "spout_to_cart_m",
@@ -156,6 +181,7 @@ class EpisodeAccumulator:
         self._columns: dict[str, list] = {key: [] for key, _ in _READERS}
         self._dt_s: list[float] = []
         self._compute_s: list[float] = []
+        self._cycle: dict[str, float | None] = dict.fromkeys(CYCLE_KEYS)
 
     @property
     def n_steps(self) -> int:
@@ -185,6 +211,9 @@ class EpisodeAccumulator:
                 )
         for key, value in values.items():
             self._columns[key].append(value)
+        for key in CYCLE_KEYS:
+            value = info.get(key)
+            self._cycle[key] = None if value is None else _read_float(info, key, step)
         self._dt_s.append(dt_s)
         self._compute_s.append(compute_s)
 
@@ -222,6 +251,7 @@ class EpisodeAccumulator:
             ),
             "compute_ms_per_step": 1000.0 * float(np.mean(self._compute_s)),
             "episode_length_s": float(dt_s.sum()),
+            **self._cycle,
         }
 
 

@@ -28,7 +28,9 @@ JSON has no NaN or infinity: :func:`write_result` writes every non-finite float 
 infinite clearance). :func:`read_results` rejects ``NaN``/``Infinity`` tokens. Files are written
 atomically, pretty-printed with sorted keys.
 
-Version 2 files (before ``policy.train_seed``) are read as version 3 with ``train_seed`` null.
+Version 2 files (before ``policy.train_seed``) are read as version 3 with ``train_seed`` null;
+version 3 files (before the unload-cycle metrics, :data:`graincart.bench.metrics.CYCLE_KEYS`)
+as version 4 with those metrics null.
 """
 
 from __future__ import annotations
@@ -47,9 +49,9 @@ from typing import Any
 import numpy as np
 
 from graincart.atomic import atomic_path
-from graincart.bench.metrics import METRICS
+from graincart.bench.metrics import CYCLE_KEYS, METRICS
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 
 class ResultsError(ValueError):
@@ -272,11 +274,17 @@ def _result_files(source: str | os.PathLike | Iterable[str | os.PathLike]) -> li
 
 
 def _upgraded(document: Any) -> Any:
-    """A version 2 document as version 3 (``policy.train_seed`` null); others as they are."""
+    """A version 2 document as version 3 (``policy.train_seed`` null), a version 3 one as
+    version 4 (the unload-cycle metrics null); others as they are."""
     if isinstance(document, dict) and document.get("schema_version") == 2:
         policy = document.get("policy")
         if isinstance(policy, dict) and "train_seed" not in policy:
             document = {**document, "schema_version": 3, "policy": {**policy, "train_seed": None}}
+    if isinstance(document, dict) and document.get("schema_version") == 3:
+        metrics = document.get("metrics")
+        if isinstance(metrics, dict):
+            metrics = {**dict.fromkeys(CYCLE_KEYS), **metrics}
+            document = {**document, "schema_version": 4, "metrics": metrics}
     return document
 
 
