@@ -2,7 +2,7 @@
 
 The spout's aim point moves along the bin's centre line from its front to its back as the
 combine's tank empties (:func:`graincart.planners.dispatch.spout_target` at the share of this
-unload done, ``transferred / (transferred + tank)``, ``AIM_MARGIN_M`` inside the spout
+unload done, ``transferred / (transferred + tank)`` (its running maximum), ``AIM_MARGIN_M`` inside the spout
 circle): the observation's spout error and the ``formation`` reward term are measured to it,
 not to the bin centre.
 
@@ -44,13 +44,16 @@ class EvenFillTask(FormationTask):
     def reset(self, rng) -> None:
         super().reset(rng)
         self._profile = np.zeros(SLICES * _CELLS_PER_SLICE)
+        self._share = 0.0
         self._aim = self._aim_of_state()
 
     def _aim_of_state(self) -> float:
+        """The aim for the share of the unload done so far (never moving back: the tank
+        refills once the auger has stopped)."""
         s, cart = self.state, self.vehicles.cart
         moved = s.transferred_kg + s.tank_kg
-        share = s.transferred_kg / moved if moved > 0 else 1.0
-        return spout_target(share * cart.capacity_kg, cart, self._margin)[0]
+        self._share = max(self._share, s.transferred_kg / moved if moved > 0 else 1.0)
+        return spout_target(self._share * cart.capacity_kg, cart, self._margin)[0]
 
     def aim_x(self) -> float:
         return self._aim
