@@ -2,9 +2,9 @@
 
 The spout's aim point moves along the bin's centre line from its front to its back as the
 combine's tank empties (:func:`graincart.planners.dispatch.spout_target` at the share of this
-unload done, ``transferred / (transferred + tank)`` (its running maximum), ``AIM_MARGIN_M`` inside the spout
-circle): the observation's spout error and the ``formation`` reward term are measured to it,
-not to the bin centre.
+unload done, ``transferred / (transferred + tank)``, its running maximum; ``AIM_MARGIN_M``
+inside the spout circle): the observation's spout error and the ``formation`` reward term
+are measured to it, not to the bin centre.
 
 The fill profile: each step's transferred grain lands where the spout is along the bin, spread
 uniformly over ``SPREAD_M`` either side (the stream's footprint and the pile's slump: an
