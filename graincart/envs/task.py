@@ -339,9 +339,7 @@ class FormationTask:
         trajectory, rate, real = scenario.combine_path(self.vehicles)
         self.spans, start_deviation = real if real else (None, (0.0, 0.0))
         """Followability spans of a real track (None: followable throughout)."""
-        self.world = World(
-            self.vehicles,
-            trajectory,
+        options = dict(
             offset=scenario.offset,
             start_deviation=start_deviation,
             auger_off=[(s.t0, s.t1) for s in self.spans or () if not s.followable],
@@ -355,8 +353,9 @@ class FormationTask:
             actuation_delay=scenario.actuation_delay,
             wheel_slip=scenario.wheel_slip,
             start_perturbation=scenario.start_perturbation,
-            **self.world_options(trajectory),
         )
+        options.update(self.world_options(trajectory))
+        self.world = World(self.vehicles, trajectory, **options)
         self.weights = check_weights(
             "reward_weights", scenario.reward_weights, TRACTOR_REWARD_WEIGHTS
         )
@@ -374,8 +373,8 @@ class FormationTask:
         self._renderer = None
 
     def world_options(self, trajectory: Trajectory) -> dict:
-        """Extra :class:`World` keywords of the task (the unload-cycle tasks' crop grid,
-        start and auger); none for following."""
+        """:class:`World` keywords of the task that add to or replace the scenario's (the
+        unload-cycle tasks' crop grid, start and auger); none for following."""
         del trajectory
         return {}
 

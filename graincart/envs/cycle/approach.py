@@ -40,12 +40,17 @@ class ApproachTask(CropTask):
 
     def __init__(self, scenario):
         super().__init__(scenario)
-        w = self.world
-        w.unload_start_s = math.inf  # the auger runs "auto" from the reset on
-        w.stage(0, (0.0, 0.0, 0.0))  # a staged start; the pose is drawn at every reset
         self._clear_of = shapely.union(self.standing, self.ground.exterior).buffer(
             START_MARGIN_M * self.scale
         )
+
+    def world_options(self, trajectory) -> dict:
+        # A staged start (its pose drawn at every reset); the auger "auto" from the reset on.
+        return {
+            **super().world_options(trajectory),
+            "cart_starts": [(0.0, 0.0, 0.0)],
+            "unload_start_s": math.inf,
+        }
 
     def draw_start(self, rng: np.random.Generator) -> tuple[float, float, float]:
         """A tractor start pose (x, y, theta) [m, rad] (module docstring)."""
