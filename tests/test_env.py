@@ -14,7 +14,12 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import graincart
 from graincart.envs import GrainCartEnv
-from graincart.envs.task import TRACTOR_REWARD_WEIGHTS, TRAJECTORIES, tractor_observation_names
+from graincart.envs.task import (
+    CYCLE_METRICS,
+    TRACTOR_REWARD_WEIGHTS,
+    TRAJECTORIES,
+    tractor_observation_names,
+)
 from graincart.field.trajectory import Trajectory
 
 INFO_KEYS = {
@@ -38,6 +43,7 @@ INFO_KEYS = {
     "end_reason",
     "reward_terms",
     "episode_metrics",
+    *CYCLE_METRICS,
 }
 METRIC_KEYS = {
     "transferred_kg",

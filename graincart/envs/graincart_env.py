@@ -127,7 +127,11 @@ class GrainCartEnv(gym.Env):
     far, complete on the last step: steps, time_s, harvested_kg, transferred_kg,
     spilled_kg, transfer_efficiency, collisions, min_clearance_m, spout_inside_frac,
     spout_inside_frac_unloading, mean/max_spout_to_cart_m, max_abs_hitch_rad,
-    max_abs_steer_rad, steer/hitch_violation_frac, rms/max_cart_error_m, end_reason).
+    max_abs_steer_rad, steer/hitch_violation_frac, rms/max_cart_error_m, the unload-cycle
+    readouts, end_reason). The unload-cycle readouts, also at the top level (None where the
+    task does not define them, so always None for ``task="follow"``): ``combine_idle_s``,
+    ``crop_run_over_m2``, ``merge_time_s``, ``depart_time_s``, ``fill_evenness`` (see
+    :mod:`graincart.envs.cycle`; end_reason "departed" ends a depart episode).
 
     ## Arguments
 
@@ -169,6 +173,7 @@ class GrainCartEnv(gym.Env):
     | reward_weights | None | dict replacing some of the default weights |
     | preview_points | 5 | combine path points ahead in the observation |
     | preview_dt | 1.0 | their spacing in track time [s] |
+    | task | "follow" | "follow", or an unload-cycle task: "approach", "depart", "even-fill" |
 
     ``env.unwrapped`` exposes ``vehicles``, ``combine_trajectory``, ``offset``,
     ``control_dt`` and ``world`` (true state through ``world.state()``) for planners.
