@@ -123,15 +123,15 @@ class GrainCartEnv(gym.Env):
     begins), ``min_clearance_m`` (now; <= 0 in contact), ``steer_rad``, ``hitch_rad``,
     ``steer_violation``, ``hitch_violation``, ``cart_error_x_m``, ``cart_error_y_m`` (cart
     axle minus its eqs 6-7 position, combine frame), ``end_reason`` (None, "collision",
-    "jackknife" or "track_end"), ``reward_terms`` and ``episode_metrics`` (the episode so
-    far, complete on the last step: steps, time_s, harvested_kg, transferred_kg,
+    "jackknife", "track_end" or "departed"), ``reward_terms`` and ``episode_metrics`` (the
+    episode so far, complete on the last step: steps, time_s, harvested_kg, transferred_kg,
     spilled_kg, transfer_efficiency, collisions, min_clearance_m, spout_inside_frac,
     spout_inside_frac_unloading, mean/max_spout_to_cart_m, max_abs_hitch_rad,
     max_abs_steer_rad, steer/hitch_violation_frac, rms/max_cart_error_m, the unload-cycle
     readouts, end_reason). The unload-cycle readouts, also at the top level (None where the
     task does not define them, so always None for ``task="follow"``): ``combine_idle_s``,
     ``crop_run_over_m2``, ``merge_time_s``, ``depart_time_s``, ``fill_evenness`` (see
-    :mod:`graincart.envs.cycle`; end_reason "departed" ends a depart episode).
+    :mod:`graincart.envs.cycle`).
 
     ## Arguments
 
