@@ -154,3 +154,47 @@ def test_a_wrong_task_or_keyword_is_a_clear_error():
         from graincart.envs.parallel import GrainCartParallelEnv
 
         GrainCartParallelEnv(task="depart")
+
+
+def test_planner_episode_is_deterministic_per_seed(approach):
+    policy = FlatnessPlannerPolicy(approach)
+    first, again = _run(approach, policy, 1009), _run(approach, policy, 1009)
+    keys = ("transferred_kg", "merge_time_s", "combine_idle_s", "time_s", "cart_kg")
+    assert {k: first[k] for k in keys} == {k: again[k] for k in keys}
+
+
+def test_timed_route_keeps_its_speed_limits():
+    from graincart.agents import manoeuvres
+    from graincart.field.dubins import dubins_path
+    from graincart.planners.routes import CartRoute
+    from graincart.vehicles import preset
+
+    radius = 7.5
+    path = dubins_path((0.0, 0.0, 0.0), (-20.0, 30.0, math.pi), radius)  # turns and a straight
+    route = CartRoute(path.sample(0.5), radius)
+    ref = manoeuvres.timed_route(route, 3.0, 0.0, 1.0, 6.0)
+    assert ref.t[0] == 3.0 and np.all(np.diff(ref.t) > 0)
+    assert ref.v[0] == 0.0 and ref.v[-1] == pytest.approx(1.0)
+    assert ref.v.max() <= 6.0 + 1e-9
+    accel = np.diff(ref.v**2) / (2.0 * np.diff(route.arc))  # v dv/ds
+    assert np.abs(accel).max() <= manoeuvres.ACCEL_M_S2 * (1 + 1e-9)
+    kappa = np.abs(route.curvature())
+    lateral = np.maximum(ref.v[1:], ref.v[:-1]) ** 2 * kappa  # at both ends of each piece
+    assert lateral.max() <= manoeuvres.LATERAL_ACCEL_M_S2 * (1 + 1e-9)
+    assert preset("full-scale").tractor.max_speed >= manoeuvres.CRUISE_M_S
+
+
+def test_without_loops_cuts_a_full_circle_and_keeps_the_ends():
+    from graincart.agents.manoeuvres import without_loops
+    from graincart.planners.routes import CartRoute
+
+    r = 8.0
+    straight = np.c_[np.arange(0.0, 10.5, 0.5), np.zeros(21), np.zeros(21)]
+    a = np.linspace(0.0, 2 * math.pi, 101)[1:]  # a full left circle from (10, 0)
+    circle = np.c_[10.0 + r * np.sin(a), r * (1 - np.cos(a)), a]
+    after = np.c_[np.arange(10.5, 20.0, 0.5), np.zeros(19), np.full(19, 2 * math.pi)]
+    route = CartRoute(np.vstack([straight, circle, after]), r)
+    cut = without_loops(route)
+    assert cut.length == pytest.approx(19.5)  # the straight line only
+    assert np.allclose(cut.poses[0], route.poses[0]) and np.allclose(cut.poses[-1], route.poses[-1])
+    assert np.abs(np.diff(np.unwrap(cut.poses[:, 2]))).max() < 0.1

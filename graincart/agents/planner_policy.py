@@ -164,18 +164,24 @@ class FlatnessPlannerPolicy:
             if plan.done(t):
                 self._phase = None
                 return None
-            return plan.reference(t, *self._slot(st.tau))
-        if kind == "route" and t >= plan.t[-1]:  # arrived behind the slot: merge or dock
+            rate = 0.0 if self.env.world.combines[0].state == "idle" else st.speed_scale
+            return plan.reference(t, lambda dt: self._slot(st.tau + rate * dt)[0])
+        end = (plan.x[-1], plan.y[-1], plan.theta[-1])
+        passed = math.dist(pose[:2], end[:2]) < 10.0 and manoeuvres.offsets(pose, end)[0] < 0.0
+        if kind == "route" and (t >= plan.t[-1] or passed):
+            # At (or past) the route's end behind the slot: merge, or dock where the combine
+            # will stand if it stops with a full tank during the merge.
             slot = self._slot(st.tau)[0]
             merge = manoeuvres.Merge.start(t, pose, slot, scale)
             tau_full = task.full_tank_tau()
-            if tau_full < st.tau + merge.seconds + 2.0:  # the combine stops first: dock
-                dock = manoeuvres.dock_reference(
-                    t, pose, max(st.tractor_v, 0.0), self._slot(tau_full)[0], self.vehicles
-                )
-                self._phase = ("dock", dock)
-            else:
-                self._phase = ("merge", merge)
+            moving = self.env.world.combines[0].state != "idle"
+            dock = None
+            if moving and tau_full < st.tau + merge.seconds + 2.0:
+                slot_full = self._slot(tau_full)[0]
+                cruise = manoeuvres.DOCK_CRUISE_M_S * math.sqrt(scale)
+                v0 = max(st.tractor_v, 0.0)
+                dock = manoeuvres.dock_reference(t, pose, v0, slot_full, self.vehicles, cruise)
+            self._phase = ("merge", merge) if dock is None else ("dock", dock)
             return self._cycle_reference(st, pose)
         if kind == "dock" and (t >= plan.t[-1] or st.spout_inside):
             self._phase = None
