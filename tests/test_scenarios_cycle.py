@@ -140,9 +140,13 @@ def test_even_fill_aim_moves_front_to_back_and_the_planner_spreads_the_grain():
 
 
 def test_follow_task_defines_no_cycle_metric():
+    from graincart.bench.metrics import METRICS
+
     env = gym.make("GrainCart-v0", trajectory="straight")
     _, info = env.reset(seed=1000)
     assert all(info[key] is None for key in CYCLE_METRICS)
+    assert all(info["episode_metrics"][key] is None for key in CYCLE_METRICS)
+    assert set(CYCLE_METRICS) <= set(METRICS)  # each has a unit and a direction to rank by
 
 
 def test_a_wrong_task_or_keyword_is_a_clear_error():

@@ -25,6 +25,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from graincart.envs.task import CYCLE_METRICS
+
 
 class MetricsError(ValueError):
     """An ``info`` dict or a step argument is invalid; the message names the step and field."""
@@ -91,13 +93,7 @@ METRICS: dict[str, MetricSpec] = {
     ),
 }
 
-CYCLE_KEYS = (
-    "combine_idle_s",
-    "crop_run_over_m2",
-    "merge_time_s",
-    "depart_time_s",
-    "fill_evenness",
-)
+CYCLE_KEYS = CYCLE_METRICS
 """Unload-cycle metrics: read from the last step's info as they are (None where the task
 does not define them, or the info has no such key)."""
 
