@@ -5,11 +5,11 @@ from __future__ import annotations
 import gymnasium as gym
 
 from graincart.envs.task import (
-    FormationTask,
     Scenario,
     box,
     check_render_mode,
     checked_action,
+    make_task,
     tractor_observation_names,
     weighted,
 )
@@ -123,11 +123,15 @@ class GrainCartEnv(gym.Env):
     begins), ``min_clearance_m`` (now; <= 0 in contact), ``steer_rad``, ``hitch_rad``,
     ``steer_violation``, ``hitch_violation``, ``cart_error_x_m``, ``cart_error_y_m`` (cart
     axle minus its eqs 6-7 position, combine frame), ``end_reason`` (None, "collision",
-    "jackknife" or "track_end"), ``reward_terms`` and ``episode_metrics`` (the episode so
-    far, complete on the last step: steps, time_s, harvested_kg, transferred_kg,
+    "jackknife", "track_end" or "departed"), ``reward_terms`` and ``episode_metrics`` (the
+    episode so far, complete on the last step: steps, time_s, harvested_kg, transferred_kg,
     spilled_kg, transfer_efficiency, collisions, min_clearance_m, spout_inside_frac,
     spout_inside_frac_unloading, mean/max_spout_to_cart_m, max_abs_hitch_rad,
-    max_abs_steer_rad, steer/hitch_violation_frac, rms/max_cart_error_m, end_reason).
+    max_abs_steer_rad, steer/hitch_violation_frac, rms/max_cart_error_m, the unload-cycle
+    readouts, end_reason). The unload-cycle readouts, also at the top level (None where the
+    task does not define them, so always None for ``task="follow"``): ``combine_idle_s``,
+    ``crop_run_over_m2``, ``merge_time_s``, ``depart_time_s``, ``fill_evenness`` (see
+    :mod:`graincart.envs.cycle`).
 
     ## Arguments
 
@@ -169,6 +173,7 @@ class GrainCartEnv(gym.Env):
     | reward_weights | None | dict replacing some of the default weights |
     | preview_points | 5 | combine path points ahead in the observation |
     | preview_dt | 1.0 | their spacing in track time [s] |
+    | task | "follow" | "follow", or an unload-cycle task: "approach", "depart", "even-fill" |
 
     ``env.unwrapped`` exposes ``vehicles``, ``combine_trajectory``, ``offset``,
     ``control_dt`` and ``world`` (true state through ``world.state()``) for planners.
@@ -183,7 +188,7 @@ class GrainCartEnv(gym.Env):
     def __init__(self, render_mode: str | None = None, **kwargs):
         check_render_mode(render_mode, self.metadata)
         self.scenario = Scenario.from_kwargs(type(self).__name__, kwargs)
-        self.task = FormationTask(self.scenario)
+        self.task = make_task(self.scenario)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
         n = len(tractor_observation_names(self.scenario.preview_points))
