@@ -243,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_leaderboard_parser(sub, formatter)
     _add_sweep_parser(sub, formatter)
     _add_harvest_parser(sub, formatter)
+    _add_dispatch_parsers(sub, formatter)
     return parser
 
 
@@ -502,6 +503,97 @@ def cmd_harvest(args) -> int:
         f"{s['crop_run_over_m2']:.0f} m^2 -> {out}"
     )
     return 0
+
+
+def _add_dispatch_parsers(sub, formatter) -> None:
+    train = sub.add_parser(
+        "train-dispatch",
+        formatter_class=formatter,
+        help="learn cart dispatch: RLlib multi-agent PPO or SB3 PPO (small fields)",
+        description=_wrap(
+            "Train the carts' dispatch orders (graincart_fleet_v0, action_level='dispatch'): "
+            "rllib-ppo, one PPO policy shared by every cart, on a local Ray with --workers "
+            "CPUs (or the cluster at --address); sb3-ppo, the one cart of GrainCartField-v0. "
+            "Writes OUT/run.json, OUT/progress.jsonl and the policy (OUT/cart/ or "
+            "OUT/model.zip), saved after every update."
+        ),
+        epilog="example:\n  graincart train-dispatch --algo rllib-ppo --out models/dispatch/rl\n",
+    )
+    train.add_argument("--algo", choices=["rllib-ppo", "sb3-ppo"], required=True)
+    train.add_argument("--config", default="configs/dispatch.yaml", metavar="YAML")
+    train.add_argument("--fleet", metavar="NxM", help="combines x carts (default: the config's)")
+    train.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    train.add_argument("--budget-s", type=float, help="wall-time budget [s] (default: config's)")
+    train.add_argument("--workers", type=int, default=2, help="local Ray CPUs (default: 2)")
+    train.add_argument("--address", metavar="ADDR", help="join the Ray cluster at ADDR")
+    train.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    train.set_defaults(func=cmd_train_dispatch)
+    rank = sub.add_parser(
+        "rank-dispatch",
+        formatter_class=formatter,
+        help="rank dispatchers and learned dispatch policies (OUT/LOGISTICS.md)",
+        description=_wrap(
+            "Play every --policy (heuristic, optimising, rllib-ppo:DIR, sb3-ppo:DIR) on the "
+            "evaluation seeds, one file per episode in OUT/episodes/ (a rerun skips them), "
+            "then write OUT/LOGISTICS.md from all of them. Seeds must be >= 1000 (training "
+            "draws 0-999)."
+        ),
+    )
+    rank.add_argument("--policy", action="append", required=True, metavar="[NAME=]KIND[:DIR]")
+    rank.add_argument("--fleet", metavar="NxM", help="fleet of the baselines (default 2x2)")
+    rank.add_argument("--seeds", default="1000-1009", help="'A-B' or 'A,B' (default %(default)s)")
+    rank.add_argument("--workers", type=int, default=2, help="Ray CPUs (default: 2)")
+    rank.add_argument("--out", default="logistics", metavar="DIR", help="default %(default)s")
+    rank.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_engine_arguments(rank)
+    rank.set_defaults(func=cmd_rank_dispatch)
+
+
+def cmd_train_dispatch(args) -> int:
+    """``graincart train-dispatch``: one training run of --algo."""
+    from graincart.agents.dispatch import dataclass_from, load_dispatch_config
+    from graincart.bench.dispatch_board import with_fleet
+
+    scenario, block = load_dispatch_config(args.config, args.algo)
+    if args.fleet:
+        scenario = with_fleet(scenario, args.fleet)
+    if args.budget_s is not None:
+        block = {**block, "time_budget_s": args.budget_s}
+    where = f"{args.config}: {args.algo}.train"
+    if args.algo == "sb3-ppo":
+        from graincart.agents.sb3_dispatch import Sb3Config, train_sb3
+
+        train_sb3(scenario, dataclass_from(Sb3Config, block, where), args.out, seed=args.seed)
+    else:
+        from graincart.agents.rllib_dispatch import RllibConfig, train_rllib
+        from graincart.bench.ray_engine import ray_session
+
+        config = dataclass_from(RllibConfig, block, where)
+        with ray_session(args.workers, args.address):
+            train_rllib(scenario, config, args.out, seed=args.seed)
+    print(f"policy -> {args.out}")
+    return 0
+
+
+def cmd_rank_dispatch(args) -> int:
+    """``graincart rank-dispatch``: the episodes, then OUT/LOGISTICS.md."""
+    from graincart.bench.dispatch_board import evaluate, render_board
+
+    failures = evaluate(
+        args.policy,
+        _parse_seeds(args.seeds),
+        args.out,
+        fleet=args.fleet,
+        engine=args.engine,
+        workers=args.workers,
+        address=args.address,
+        progress=not args.quiet,
+    )
+    for (name, _, _, scenario, seed, _), reason in failures:
+        fleet = f"{scenario['combines']}x{scenario['carts']}"
+        print(f"{PROG}: failed: {name} fleet {fleet} seed {seed}: {reason}", file=sys.stderr)
+    print(f"logistics leaderboard -> {render_board(args.out, _command_line(args))}")
+    return 1 if failures else 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,232 @@
+"""The logistics leaderboard of cart dispatch: baseline dispatchers and learned policies on
+the same small fields and evaluation seeds (paired).
+
+An entry is ``heuristic`` or ``optimising`` (the model-based baseline's dispatchers), or
+``rllib-ppo:DIR`` / ``sb3-ppo:DIR`` (a run folder of ``graincart train-dispatch``). Every
+(entry, fleet, seed) episode is one file ``OUT/episodes/<entry>__<fleet>__seed<S>.json``
+(a rerun skips those written); with the ray engine each is a Ray task. The seed draws the
+field's procedural yield map (:class:`graincart.agents.dispatch.DispatchScenario`); it must
+not be a training seed. ``rllib-ppo`` policies play every cart through
+:class:`~graincart.agents.dispatch.FleetDecisions`; ``sb3-ppo`` plays ``cart_0`` of
+``GrainCartField-v0`` (:class:`~graincart.agents.dispatch.FieldDecisions`), the baseline
+runs the other carts.
+
+:func:`render_board` writes ``OUT/LOGISTICS.md`` from every episode file: per fleet, each
+entry's mean over seeds with a 95 % percentile-bootstrap CI (:mod:`graincart.bench.stats`),
+the IQM of combine idle, and the paired difference of combine idle to the heuristic
+dispatcher on the same seeds, with its CI.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from graincart.agents.dispatch import (
+    DispatchError,
+    DispatchScenario,
+    FieldDecisions,
+    check_eval_seeds,
+    run_episode,
+    run_field_episode,
+)
+from graincart.atomic import atomic_path
+from graincart.bench.stats import bootstrap_ci, iqm
+from graincart.envs.fleet_control import DISPATCHERS
+
+LEARNED = ("rllib-ppo", "sb3-ppo")
+BOARD_FILE = "LOGISTICS.md"
+
+
+def parse_entry(text: str) -> tuple[str, str, str | None]:
+    """``heuristic``, ``optimising``, ``rllib-ppo:DIR`` or ``sb3-ppo:DIR`` (``NAME=`` in front
+    renames it) -> (name, kind, run folder or None)."""
+    name, sep, spec = text.partition("=")
+    if not sep:
+        name, spec = "", text
+    kind, _, run = spec.partition(":")
+    if kind in DISPATCHERS and not run:
+        return name or kind, kind, None
+    if kind in LEARNED and run:
+        if not (Path(run) / "run.json").is_file():
+            raise DispatchError(f"--policy {text}: {run} is not a train-dispatch run folder")
+        return name or f"{kind}-{Path(run).name}", kind, run
+    raise DispatchError(
+        f"--policy {text!r}: expected heuristic, optimising, rllib-ppo:DIR or sb3-ppo:DIR"
+    )
+
+
+def scenario_of(kind: str, run: str | None, fleet: str | None) -> DispatchScenario:
+    """The scenario an entry is evaluated on: the run's own (learned), or the default one
+    with ``fleet`` (``NxM``) combines and carts; a learned run with another fleet raises."""
+    if run is not None:
+        trained = DispatchScenario(**json.loads((Path(run) / "run.json").read_text())["scenario"])
+        if fleet is not None and fleet != f"{trained.combines}x{trained.carts}":
+            raise DispatchError(
+                f"{run} was trained on fleet {trained.combines}x{trained.carts}, not {fleet}"
+            )
+        return trained
+    return with_fleet(DispatchScenario(), fleet or "2x2")
+
+
+def with_fleet(scenario: DispatchScenario, fleet: str) -> DispatchScenario:
+    """``scenario`` with the combines and carts of ``fleet`` (``NxM``)."""
+    n, sep, m = fleet.partition("x")
+    if not (sep and n.isdigit() and m.isdigit() and int(n) >= 1 and int(m) >= 1):
+        raise DispatchError(f"--fleet {fleet!r}: expected NxM, e.g. 2x1")
+    return DispatchScenario(**{**scenario.to_dict(), "combines": int(n), "carts": int(m)})
+
+
+def episode_path(out: Path, name: str, scenario: DispatchScenario, seed: int) -> Path:
+    return out / "episodes" / f"{name}__{scenario.combines}x{scenario.carts}__seed{seed}.json"
+
+
+def play(item: tuple) -> str:
+    """Play one (name, kind, run, scenario dict, seed, path) episode and write its file."""
+    name, kind, run, scenario, seed, path = item
+    scenario = DispatchScenario(**scenario)
+    start = time.process_time()
+    record = {"entry": name, "kind": kind, "run": run, "seed": seed, "scenario": scenario.to_dict()}
+    if kind in DISPATCHERS:
+        metrics = run_episode(scenario, seed, kind)
+    elif kind == "rllib-ppo":
+        import torch
+
+        from graincart.agents.rllib_dispatch import load_rllib_policy
+
+        torch.set_num_threads(1)
+        metrics = run_episode(scenario, seed, load_rllib_policy(run))
+    else:
+        import torch
+
+        from graincart.agents.sb3_dispatch import load_sb3_policy
+
+        torch.set_num_threads(1)
+        env = FieldDecisions(scenario, dispatcher="heuristic")
+        metrics = run_field_episode(env, seed, load_sb3_policy(run))
+    if run is not None:
+        record["train_seed"] = json.loads((Path(run) / "run.json").read_text())["train_seed"]
+    record["metrics"] = metrics
+    record["cpu_s"] = round(time.process_time() - start, 2)
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(record, indent=1) + "\n")
+    return str(path)
+
+
+def evaluate(
+    entries: list[str],
+    seeds,
+    out,
+    *,
+    fleet: str | None = None,
+    engine: str = "local",
+    workers: int = 2,
+    address: str | None = None,
+    progress: bool = True,
+) -> list[tuple[tuple, str]]:
+    """Play every missing (entry, seed) episode; returns the failed items with the reason."""
+    from tqdm import tqdm
+
+    seeds, out = check_eval_seeds(seeds), Path(out)
+    items = []
+    for text in entries:
+        name, kind, run = parse_entry(text)
+        scenario = scenario_of(kind, run, fleet)
+        for seed in seeds:
+            path = episode_path(out, name, scenario, seed)
+            if not path.exists():
+                items.append((name, kind, run, scenario.to_dict(), seed, str(path)))
+    bar = tqdm(total=len(items), desc="episodes", disable=not progress)
+    failures = []
+    if engine == "ray":
+        from graincart.bench.ray_engine import ray_session, run_tasks
+
+        with ray_session(workers, address):
+            failures = run_tasks(items, play, bar)
+    else:
+        for item in items:
+            try:
+                play(item)
+            except DispatchError as error:
+                failures.append((item, str(error)))
+            bar.update()
+    bar.close()
+    return failures
+
+
+def read_episodes(out) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("episodes/*.json"))]
+
+
+def _ci(values, digits: int = 0) -> str:
+    mean, low, high = bootstrap_ci(values)
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def render_board(out, command: str = "") -> Path:
+    """Write ``OUT/LOGISTICS.md`` from the episode files (see the module docstring)."""
+    out = Path(out)
+    episodes = read_episodes(out)
+    if not episodes:
+        raise DispatchError(f"{out}: no episode files in {out / 'episodes'}")
+    lines = [
+        "# Logistics leaderboard: cart dispatch",
+        "",
+        "Combine idle = time a combine stood with a full tank plus time the controller stopped "
+        "it to wait for a cart, summed over the combines [s] (`graincart harvest`'s metric). "
+        "Each cell: mean over evaluation seeds [95 % percentile-bootstrap CI, 2000 resamples]; "
+        "IQM: interquartile mean over seeds. Δ idle: paired difference to `heuristic` on the "
+        "same seeds (negative = less idle). Finished: episodes that harvested the field with "
+        "the tanks empty before `max_field_s` (a truncated episode counts its field time as "
+        "`max_field_s`). A seed draws the field's procedural yield map; training used seeds "
+        "0-999.",
+        "",
+    ]
+    by_fleet: dict[str, list[dict]] = {}
+    for e in episodes:
+        s = DispatchScenario(**e["scenario"])
+        by_fleet.setdefault(s.label, []).append(e)
+    for label in sorted(by_fleet):
+        rows = by_fleet[label]
+        lines += [f"## {label}", ""]
+        lines += [
+            "| Entry | Seeds | Finished | Combine idle [s] ↓ | IQM idle [s] | Δ idle vs heuristic "
+            "[s] | Field time [s] ↓ | Lower bound [s] | Delivered [kg] ↑ | Collisions ↓ | "
+            "Crop run over [m²] ↓ |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        entries: dict[str, dict[int, dict]] = {}
+        for e in rows:
+            entries.setdefault(e["entry"], {})[e["seed"]] = e["metrics"]
+        base = entries.get("heuristic", {})
+        order = sorted(
+            entries, key=lambda n: np.mean([m["combine_idle_s"] for m in entries[n].values()])
+        )
+        for name in order:
+            runs = entries[name]
+            seeds = sorted(runs)
+            m = [runs[s] for s in seeds]
+            idle = [x["combine_idle_s"] for x in m]
+            paired = [s for s in seeds if s in base]
+            delta = "—"
+            if name != "heuristic" and paired:
+                delta = _ci([runs[s]["combine_idle_s"] - base[s]["combine_idle_s"] for s in paired])
+            lines.append(
+                f"| `{name}` | {len(seeds)} | {sum(x['finished'] for x in m)}/{len(m)} | "
+                f"{_ci(idle)} | {iqm(idle):.0f} | {delta} | "
+                f"{_ci([x['field_time_s'] for x in m])} | "
+                f"{np.mean([x['lower_bound_field_time_s'] for x in m]):.0f} | "
+                f"{_ci([x['delivered_kg'] for x in m])} | "
+                f"{_ci([x['collisions'] for x in m], 1)} | "
+                f"{_ci([x['crop_run_over_m2'] for x in m])} |"
+            )
+        lines.append("")
+    if command:
+        lines += ["Commands:", "", "```bash", command, "```", ""]
+    path = out / BOARD_FILE
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text("\n".join(lines))
+    return path

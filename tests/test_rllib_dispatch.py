@@ -1,0 +1,136 @@
+"""Learned cart dispatch: the decision env's semantics and reward, RLlib multi-agent PPO on a
+local Ray (started and shut down, no process left), legal and seed-deterministic actions of
+the trained policy, the SB3 view, and clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from graincart.agents.dispatch import (
+    DECIDES_IN,
+    REWARD_WEIGHTS,
+    DispatchError,
+    DispatchScenario,
+    FieldDecisions,
+    FleetDecisions,
+    check_eval_seeds,
+    dataclass_from,
+    run_episode,
+    run_field_episode,
+)
+
+SHORT = DispatchScenario(combines=2, carts=2, max_field_s=150.0)
+"""Two and a half minutes of harvest: the carts are called and decide in it."""
+
+
+def _random_episode(env: FleetDecisions, seed: int):
+    rng = np.random.default_rng(seed)
+    obs, rewards, terminated, truncated = env.reset(seed)
+    returns = dict.fromkeys(env.possible_agents, 0.0)
+    decided_in = set()
+    while not (terminated or truncated):
+        for agent, r in rewards.items():
+            returns[agent] += r
+        for agent in obs:
+            decided_in.add(env.fleet.world.carts[int(agent[-1])].state)
+            assert env.observation_space.contains(obs[agent])
+        obs, rewards, terminated, truncated = env.step(
+            {a: int(rng.integers(env.action_space.n)) for a in obs}
+        )
+    for agent, r in rewards.items():
+        returns[agent] += r
+    return returns, decided_in
+
+
+def test_carts_decide_only_where_an_order_counts_and_the_reward_telescopes():
+    env = FleetDecisions(SHORT)
+    returns, decided_in = _random_episode(env, 1000)
+    assert decided_in <= set(DECIDES_IN)
+    assert env.orders > 0
+    m = env.metrics()
+    # each cart's rewards since its decisions add up to the team reward of the whole episode
+    total = (
+        REWARD_WEIGHTS["idle_min"] * m["combine_idle_s"] / 60.0
+        + REWARD_WEIGHTS["collision"] * m["collisions"]
+        + REWARD_WEIGHTS["crop_run_over_m2"] * m["crop_run_over_m2"]
+    )
+    for r in returns.values():
+        assert r == pytest.approx(total, abs=1e-9)
+    assert m["field_time_s"] == pytest.approx(SHORT.max_field_s)
+    grain = m["harvested_kg"] - m["delivered_kg"] - m["spilled_kg"]
+    assert grain >= -1e-6  # what is not delivered is still in tanks and carts
+
+
+def test_orders_from_carts_that_do_not_decide_or_outside_the_space_are_refused():
+    env = FleetDecisions(SHORT)
+    obs, *_ = env.reset(1000)
+    assert sorted(obs) == ["cart_0", "cart_1"]  # both staged at the start
+    with pytest.raises(DispatchError, match="must be in"):
+        env.step({"cart_0": SHORT.combines + 2})
+    obs, *_ = env.step({"cart_0": 0, "cart_1": SHORT.combines + 1})  # serve combine 0; stage
+    assert list(obs) == ["cart_1"]  # still staged, asked again decision_s later
+    assert env.fleet.world.time_s == pytest.approx(SHORT.decision_s)
+    assert env.fleet.world.carts[0].state not in DECIDES_IN
+    with pytest.raises(DispatchError, match="not deciding"):
+        env.step({"cart_0": 1})
+
+
+def test_evaluation_seeds_must_not_be_training_seeds_and_configs_name_bad_keys():
+    assert check_eval_seeds([1000, 1001]) == [1000, 1001]
+    with pytest.raises(DispatchError, match="overlap the training seeds"):
+        check_eval_seeds([999, 1000])
+    with pytest.raises(DispatchError, match="x.yaml: rllib-ppo.scenario: unknown key 'cartz'"):
+        dataclass_from(DispatchScenario, {"cartz": 2}, "x.yaml: rllib-ppo.scenario")
+    with pytest.raises(DispatchError, match="carts must be positive"):
+        DispatchScenario(carts=0)
+
+
+def test_the_sb3_view_plays_the_same_episode_as_the_fleet_for_one_cart():
+    scenario = DispatchScenario(combines=2, carts=1, max_field_s=150.0)
+
+    def serve_the_fuller(obs):  # a fixed rule: serve the combine with the fuller tank
+        fills = [obs[14 + 8 * i + 4] for i in range(2)]
+        return int(np.argmax(fills))
+
+    via_fleet = run_episode(scenario, 1001, serve_the_fuller)
+    via_view = run_field_episode(FieldDecisions(scenario), 1001, serve_the_fuller)
+    for key in ("field_time_s", "combine_idle_s", "delivered_kg", "harvested_kg", "collisions"):
+        assert via_view[key] == via_fleet[key]
+
+
+def test_rllib_ppo_trains_on_a_local_ray_and_its_policy_is_legal_and_deterministic(
+    ray_root, tmp_path
+):
+    pytest.importorskip("ray.rllib")
+    from graincart.agents.rllib_dispatch import RllibConfig, load_rllib_policy, train_rllib
+    from graincart.bench.ray_engine import ray_session
+
+    config = RllibConfig(
+        max_iterations=1, train_batch_size_per_learner=16, minibatch_size=8, num_epochs=1
+    )
+    scenario = DispatchScenario(combines=2, carts=2, max_field_s=60.0)
+    with ray_session(2):
+        train_rllib(scenario, config, tmp_path / "run", seed=0, log=lambda _: None)
+    assert not ray_root.processes()  # Ray's raylet, GCS and workers are gone
+    progress = [json.loads(line) for line in (tmp_path / "run/progress.jsonl").open()]
+    assert progress[0]["iteration"] == 1 and progress[0]["env_steps"] >= 16
+    assert json.loads((tmp_path / "run/run.json").read_text())["train_seed"] == 0
+
+    policy = load_rllib_policy(tmp_path / "run")
+    env = FleetDecisions(scenario)
+    actions = []
+
+    def recorded(obs):
+        action = policy(obs)
+        assert env.action_space.contains(action)
+        actions.append(action)
+        return action
+
+    first = run_episode(scenario, 1000, recorded)
+    again = run_episode(scenario, 1000, recorded)
+    assert first == again  # the greedy policy on a seed plays the same episode
+    assert actions[: len(actions) // 2] == actions[len(actions) // 2 :]
+    assert first["orders"] == len(actions) // 2 > 0
