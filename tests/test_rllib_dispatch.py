@@ -134,3 +134,20 @@ def test_rllib_ppo_trains_on_a_local_ray_and_its_policy_is_legal_and_determinist
     assert first == again  # the greedy policy on a seed plays the same episode
     assert actions[: len(actions) // 2] == actions[len(actions) // 2 :]
     assert first["orders"] == len(actions) // 2 > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--policy", "heuristic", "--seeds", "5"], "evaluation seeds [5] overlap"),
+        (["--policy", "ppo:models/ppo"], "expected heuristic, optimising, rllib-ppo:DIR"),
+        (["--policy", "rllib-ppo:nowhere"], "nowhere is not a train-dispatch run folder"),
+        (["--policy", "heuristic", "--fleet", "2-1"], "--fleet '2-1': expected NxM"),
+    ],
+)
+def test_rank_dispatch_rejects_bad_input_in_one_line(tmp_path, capsys, argv, message):
+    from graincart.cli import main
+
+    assert main(["rank-dispatch", *argv, "--out", str(tmp_path), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("graincart: error: ") and message in err and err.count("\n") == 1
