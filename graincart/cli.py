@@ -527,6 +527,9 @@ def _add_dispatch_parsers(sub, formatter) -> None:
     train.add_argument("--workers", type=int, default=2, help="local Ray CPUs (default: 2)")
     train.add_argument("--address", metavar="ADDR", help="join the Ray cluster at ADDR")
     train.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    train.add_argument(
+        "--resume", action="store_true", help="rllib-ppo: continue from OUT's saved policy"
+    )
     train.set_defaults(func=cmd_train_dispatch)
     rank = sub.add_parser(
         "rank-dispatch",
@@ -570,7 +573,7 @@ def cmd_train_dispatch(args) -> int:
 
         config = dataclass_from(RllibConfig, block, where)
         with ray_session(args.workers, args.address):
-            train_rllib(scenario, config, args.out, seed=args.seed)
+            train_rllib(scenario, config, args.out, seed=args.seed, resume=args.resume)
     print(f"policy -> {args.out}")
     return 0
 

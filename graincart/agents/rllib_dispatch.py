@@ -138,10 +138,12 @@ def train_rllib(
     out: str | os.PathLike,
     *,
     seed: int = 0,
+    resume: bool = False,
     log=print,
 ) -> Path:
     """Train the shared cart policy in the initialised Ray (see the module docstring);
-    returns the run folder."""
+    returns the run folder. ``resume``: start from the folder's saved policy (its weights;
+    the optimiser starts afresh) and append to its progress, for another ``time_budget_s``."""
     import ray
 
     if not ray.is_initialized():
@@ -149,24 +151,39 @@ def train_rllib(
     torch.set_num_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    run = {"algo": "rllib-ppo", "train_seed": seed, "scenario": scenario.to_dict()}
+    progress = out / "progress.jsonl"
+    done_rows = []
+    if resume:
+        if not (out / POLICY).is_dir():
+            raise DispatchError(f"{out}: nothing to resume ({POLICY}/ missing)")
+        run = json.loads((out / "run.json").read_text())
+        scenario, seed = DispatchScenario(**run["scenario"]), run["train_seed"]
+        done_rows = [json.loads(line) for line in progress.read_text().splitlines()]
+        run["resumed"] = [*run.get("resumed", []), len(done_rows)]
+    else:
+        run = {"algo": "rllib-ppo", "train_seed": seed, "scenario": scenario.to_dict()}
+        progress.unlink(missing_ok=True)
     run["config"] = {f.name: getattr(config, f.name) for f in fields(config)}
     with atomic_path(out / "run.json") as tmp:
         Path(tmp).write_text(json.dumps(run, indent=1) + "\n")
-    progress = out / "progress.jsonl"
-    progress.unlink(missing_ok=True)
-    algo = ppo_config(scenario, config, seed).build_algo()
+    algo = ppo_config(scenario, config, seed + len(done_rows)).build_algo()
+    if resume:  # into the learner, then to the env runners (RLlib skips the local one)
+        algo.restore_from_path(out / POLICY, component=f"learner_group/learner/rl_module/{POLICY}")
+        algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group)
+    steps0 = done_rows[-1]["env_steps"] if done_rows else 0
+    episodes0 = done_rows[-1]["episodes"] if done_rows else 0
+    wall0 = done_rows[-1]["wall_s"] if done_rows else 0.0
     start = time.monotonic()
     try:
-        for iteration in range(1, config.max_iterations + 1):
+        for iteration in range(len(done_rows) + 1, config.max_iterations + 1):
             result = algo.train()
             runners = result.get("env_runners", {})
             row = {
                 "iteration": iteration,
-                "env_steps": int(runners.get("num_env_steps_sampled_lifetime", 0)),
-                "episodes": int(runners.get("num_episodes_lifetime", 0)),
+                "env_steps": steps0 + int(runners.get("num_env_steps_sampled_lifetime", 0)),
+                "episodes": episodes0 + int(runners.get("num_episodes_lifetime", 0)),
                 "episode_return_mean": runners.get("episode_return_mean"),
-                "wall_s": round(time.monotonic() - start, 1),
+                "wall_s": round(wall0 + time.monotonic() - start, 1),
             }
             with progress.open("a") as fh:
                 fh.write(json.dumps(row) + "\n")
@@ -175,7 +192,7 @@ def train_rllib(
                 f"iteration {iteration}: {row['episodes']} episodes, return "
                 f"{row['episode_return_mean']}, {row['wall_s']} s"
             )
-            if row["wall_s"] >= config.time_budget_s:
+            if time.monotonic() - start >= config.time_budget_s:
                 break
     finally:
         algo.stop()
