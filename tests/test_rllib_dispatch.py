@@ -102,7 +102,7 @@ def test_the_sb3_view_plays_the_same_episode_as_the_fleet_for_one_cart():
 
 
 def test_rllib_ppo_trains_on_a_local_ray_and_its_policy_is_legal_and_deterministic(
-    ray_root, tmp_path
+    ray_root, tmp_path, monkeypatch
 ):
     pytest.importorskip("ray.rllib")
     from graincart.agents.rllib_dispatch import RllibConfig, load_rllib_policy, train_rllib
@@ -112,14 +112,15 @@ def test_rllib_ppo_trains_on_a_local_ray_and_its_policy_is_legal_and_determinist
         max_iterations=1, train_batch_size_per_learner=16, minibatch_size=8, num_epochs=1
     )
     scenario = DispatchScenario(combines=2, carts=2, max_field_s=60.0)
+    monkeypatch.chdir(tmp_path)  # a relative run folder, as on the command line
     with ray_session(2):
-        train_rllib(scenario, config, tmp_path / "run", seed=0, log=lambda _: None)
+        train_rllib(scenario, config, "run", seed=0, log=lambda _: None)
     assert not ray_root.processes()  # Ray's raylet, GCS and workers are gone
     progress = [json.loads(line) for line in (tmp_path / "run/progress.jsonl").open()]
     assert progress[0]["iteration"] == 1 and progress[0]["env_steps"] >= 16
     assert json.loads((tmp_path / "run/run.json").read_text())["train_seed"] == 0
 
-    policy = load_rllib_policy(tmp_path / "run")
+    policy = load_rllib_policy("run")
     env = FleetDecisions(scenario)
     actions = []
 
@@ -151,3 +152,31 @@ def test_rank_dispatch_rejects_bad_input_in_one_line(tmp_path, capsys, argv, mes
     assert main(["rank-dispatch", *argv, "--out", str(tmp_path), "--quiet"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("graincart: error: ") and message in err and err.count("\n") == 1
+
+
+def test_the_board_pairs_seeds_and_ranks_by_combine_idle(tmp_path):
+    from graincart.bench.dispatch_board import render_board
+
+    scenario = DispatchScenario(combines=2, carts=1).to_dict()
+    idle = {"heuristic": {1000: 100.0, 1001: 300.0}, "learned": {1000: 40.0, 1001: 320.0}}
+    (tmp_path / "episodes").mkdir()
+    for name, by_seed in idle.items():
+        for seed, value in by_seed.items():
+            metrics = {
+                "finished": seed == 1000,
+                "field_time_s": 900.0 + value,
+                "lower_bound_field_time_s": 880.0,
+                "combine_idle_s": value,
+                "delivered_kg": 1.0,
+                "collisions": 0,
+                "crop_run_over_m2": 0.0,
+            }
+            record = {"entry": name, "seed": seed, "scenario": scenario, "metrics": metrics}
+            (tmp_path / f"episodes/{name}__{seed}.json").write_text(json.dumps(record))
+    text = render_board(tmp_path, "graincart rank-dispatch ...").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| `")]
+    assert [r.split("|")[1].strip() for r in rows] == ["`learned`", "`heuristic`"]  # 180 < 200
+    learned = [c.strip() for c in rows[0].split("|")]
+    assert learned[3] == "1/2" and learned[4].startswith("180 [")
+    assert learned[6].startswith("-20 [-60, 20]")  # paired: -60 and +20 s
+    assert "graincart rank-dispatch ..." in text

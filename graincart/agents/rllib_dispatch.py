@@ -149,7 +149,7 @@ def train_rllib(
     if not ray.is_initialized():
         raise DispatchError("train_rllib needs an initialised Ray (see ray_engine.ray_session)")
     torch.set_num_threads(1)
-    out = Path(out)
+    out = Path(out).resolve()  # RLlib reads a relative path as a URI
     out.mkdir(parents=True, exist_ok=True)
     progress = out / "progress.jsonl"
     done_rows = []
@@ -203,7 +203,7 @@ def load_rllib_policy(run_dir: str | os.PathLike):
     """The greedy shared policy of a run folder: observation -> order (int)."""
     from ray.rllib.core.rl_module.rl_module import RLModule
 
-    path = Path(run_dir) / POLICY
+    path = Path(run_dir).resolve() / POLICY
     if not path.is_dir():
         raise DispatchError(f"{run_dir}: no trained policy ({POLICY}/ missing)")
     module = RLModule.from_checkpoint(path)

@@ -166,9 +166,19 @@ def _ci(values, digits: int = 0) -> str:
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
+COMMANDS_FILE = "commands.txt"
+
+
 def render_board(out, command: str = "") -> Path:
-    """Write ``OUT/LOGISTICS.md`` from the episode files (see the module docstring)."""
+    """Write ``OUT/LOGISTICS.md`` from the episode files (see the module docstring), with
+    every command that wrote them (``command`` added to ``OUT/commands.txt``)."""
     out = Path(out)
+    commands_file = out / COMMANDS_FILE
+    commands = commands_file.read_text().splitlines() if commands_file.exists() else []
+    if command and command not in commands:
+        commands.append(command)
+        with atomic_path(commands_file) as tmp:
+            Path(tmp).write_text("\n".join(commands) + "\n")
     episodes = read_episodes(out)
     if not episodes:
         raise DispatchError(f"{out}: no episode files in {out / 'episodes'}")
@@ -224,8 +234,8 @@ def render_board(out, command: str = "") -> Path:
                 f"{_ci([x['crop_run_over_m2'] for x in m])} |"
             )
         lines.append("")
-    if command:
-        lines += ["Commands:", "", "```bash", command, "```", ""]
+    if commands:
+        lines += ["Commands:", "", "```bash", *commands, "```", ""]
     path = out / BOARD_FILE
     with atomic_path(path) as tmp:
         Path(tmp).write_text("\n".join(lines))
