@@ -46,6 +46,24 @@ DECIDES_IN = ("staged", "returning")
 REWARD_WEIGHTS = {"idle_min": -1.0, "collision": -10.0, "crop_run_over_m2": -0.1}
 
 
+class WaitAwareOptimising(FleetController):
+    """The ``optimising`` dispatcher with one change, proposed for ``fleet_control``: a
+    combine the controller stops to wait for a cart counts as due now. Stopped, its intake
+    rate is 0, so its predicted full time is infinite and no cart is ever sent (it stalls the
+    harvest with one cart)."""
+
+    def __init__(self, world, staging=None):
+        super().__init__(world, "optimising", staging=staging)
+
+    def _rate(self, i: int) -> float:
+        rate = super()._rate(i)
+        return math.inf if self.waiting[i] else rate
+
+
+BASELINES = {**{d: None for d in DISPATCHERS}, "optimising-waitfix": WaitAwareOptimising}
+"""Baseline dispatchers by name: the controller's own, and the proposed fix."""
+
+
 class DispatchError(ValueError):
     """A dispatch scenario, config or seed set that cannot be used; the message names it."""
 
@@ -218,8 +236,8 @@ class FleetDecisions:
     """
 
     def __init__(self, scenario: DispatchScenario, dispatcher: str | None = None):
-        if dispatcher is not None and dispatcher not in DISPATCHERS:
-            raise DispatchError(f"dispatcher must be one of {DISPATCHERS}, got {dispatcher!r}")
+        if dispatcher is not None and dispatcher not in BASELINES:
+            raise DispatchError(f"dispatcher must be one of {list(BASELINES)}, got {dispatcher!r}")
         self.scenario, self.dispatcher = scenario, dispatcher
         self.possible_agents = [f"cart_{j}" for j in range(scenario.carts)]
         n = scenario.combines
@@ -236,8 +254,12 @@ class FleetDecisions:
         self.fleet = self.scenario.fleet(seed)
         self.fleet.reset(seed=seed)
         if self.dispatcher is not None:
-            self.fleet.controller = FleetController(
-                self.fleet.world, self.dispatcher, staging=self.fleet.setup.staging
+            world, staging = self.fleet.world, self.fleet.setup.staging
+            variant = BASELINES[self.dispatcher]
+            self.fleet.controller = (
+                FleetController(world, self.dispatcher, staging=staging)
+                if variant is None
+                else variant(world, staging=staging)
             )
         self.tally = _Tally(self.fleet.world, self.fleet.controller)
         self.pending = dict.fromkeys(self.possible_agents, 0.0)

@@ -1,7 +1,9 @@
 """The logistics leaderboard of cart dispatch: baseline dispatchers and learned policies on
 the same small fields and evaluation seeds (paired).
 
-An entry is ``heuristic`` or ``optimising`` (the model-based baseline's dispatchers), or
+An entry is ``heuristic`` or ``optimising`` (the model-based baseline's dispatchers),
+``optimising-waitfix`` (:class:`~graincart.agents.dispatch.WaitAwareOptimising`, a fix
+proposed for the optimising one), or
 ``rllib-ppo:DIR`` / ``sb3-ppo:DIR`` (a run folder of ``graincart train-dispatch``). Every
 (entry, fleet, seed) episode is one file ``OUT/episodes/<entry>__<fleet>__seed<S>.json``
 (a rerun skips those written); with the ray engine each is a Ray task. The seed draws the
@@ -26,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from graincart.agents.dispatch import (
+    BASELINES,
     DispatchError,
     DispatchScenario,
     FieldDecisions,
@@ -35,20 +38,19 @@ from graincart.agents.dispatch import (
 )
 from graincart.atomic import atomic_path
 from graincart.bench.stats import bootstrap_ci, iqm
-from graincart.envs.fleet_control import DISPATCHERS
 
 LEARNED = ("rllib-ppo", "sb3-ppo")
 BOARD_FILE = "LOGISTICS.md"
 
 
 def parse_entry(text: str) -> tuple[str, str, str | None]:
-    """``heuristic``, ``optimising``, ``rllib-ppo:DIR`` or ``sb3-ppo:DIR`` (``NAME=`` in front
-    renames it) -> (name, kind, run folder or None)."""
+    """A baseline (``heuristic``, ``optimising``, ``optimising-waitfix``), ``rllib-ppo:DIR`` or
+    ``sb3-ppo:DIR`` (``NAME=`` in front renames it) -> (name, kind, run folder or None)."""
     name, sep, spec = text.partition("=")
     if not sep:
         name, spec = "", text
     kind, _, run = spec.partition(":")
-    if kind in DISPATCHERS and not run:
+    if kind in BASELINES and not run:
         return name or kind, kind, None
     if kind in LEARNED and run:
         if not (Path(run) / "run.json").is_file():
@@ -90,7 +92,7 @@ def play(item: tuple) -> str:
     scenario = DispatchScenario(**scenario)
     start = time.process_time()
     record = {"entry": name, "kind": kind, "run": run, "seed": seed, "scenario": scenario.to_dict()}
-    if kind in DISPATCHERS:
+    if kind in BASELINES:
         metrics = run_episode(scenario, seed, kind)
     elif kind == "rllib-ppo":
         import torch
