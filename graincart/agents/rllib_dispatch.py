@@ -31,7 +31,13 @@ import numpy as np
 import torch
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
-from graincart.agents.dispatch import TRAIN_SEEDS, DispatchError, DispatchScenario, FleetDecisions
+from graincart.agents.dispatch import (
+    REWARD_WEIGHTS,
+    TRAIN_SEEDS,
+    DispatchError,
+    DispatchScenario,
+    FleetDecisions,
+)
 from graincart.atomic import atomic_path
 
 POLICY = "cart"
@@ -162,6 +168,7 @@ def train_rllib(
         run["resumed"] = [*run.get("resumed", []), len(done_rows)]
     else:
         run = {"algo": "rllib-ppo", "train_seed": seed, "scenario": scenario.to_dict()}
+        run["reward_weights"] = REWARD_WEIGHTS
         progress.unlink(missing_ok=True)
     run["config"] = {f.name: getattr(config, f.name) for f in fields(config)}
     with atomic_path(out / "run.json") as tmp:

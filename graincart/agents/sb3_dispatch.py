@@ -18,7 +18,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from graincart.agents.dispatch import DispatchError, DispatchScenario, FieldDecisions
+from graincart.agents.dispatch import (
+    REWARD_WEIGHTS,
+    DispatchError,
+    DispatchScenario,
+    FieldDecisions,
+)
 from graincart.atomic import atomic_path
 
 
@@ -58,6 +63,7 @@ def train_sb3(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     run = {"algo": "sb3-ppo", "train_seed": seed, "scenario": scenario.to_dict()}
+    run["reward_weights"] = REWARD_WEIGHTS
     run["config"] = {f.name: getattr(config, f.name) for f in fields(config)}
     with atomic_path(out / "run.json") as tmp:
         Path(tmp).write_text(json.dumps(run, indent=1) + "\n")

@@ -29,6 +29,7 @@ import numpy as np
 
 from graincart.agents.dispatch import (
     BASELINES,
+    REWARD_WEIGHTS,
     DispatchError,
     DispatchScenario,
     FieldDecisions,
@@ -163,6 +164,16 @@ def read_episodes(out) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(Path(out).glob("episodes/*.json"))]
 
 
+def team_return(m: dict) -> float:
+    """The episode's team reward (what the learned policies maximise) from its metrics."""
+    w = REWARD_WEIGHTS
+    return (
+        w["idle_min"] * m["combine_idle_s"] / 60.0
+        + w["collision"] * m["collisions"]
+        + w["crop_run_over_m2"] * m["crop_run_over_m2"]
+    )
+
+
 def _ci(values, digits: int = 0) -> str:
     mean, low, high = bootstrap_ci(values)
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
@@ -193,8 +204,10 @@ def render_board(out, command: str = "") -> Path:
         "IQM: interquartile mean over seeds. Δ idle: paired difference to `heuristic` on the "
         "same seeds (negative = less idle). Finished: episodes that harvested the field with "
         "the tanks empty before `max_field_s` (a truncated episode counts its field time as "
-        "`max_field_s`). A seed draws the field's procedural yield map; training used seeds "
-        "0-999.",
+        "`max_field_s`). Team return: the learned policies' reward summed over the episode, "
+        f"{REWARD_WEIGHTS['idle_min']:g} x idle [min] {REWARD_WEIGHTS['collision']:+g} x "
+        f"collisions {REWARD_WEIGHTS['crop_run_over_m2']:+g} x crop run over [m²]. A seed "
+        "draws the field's procedural yield map; training used seeds 0-999.",
         "",
     ]
     by_fleet: dict[str, list[dict]] = {}
@@ -207,8 +220,8 @@ def render_board(out, command: str = "") -> Path:
         lines += [
             "| Entry | Seeds | Finished | Combine idle [s] ↓ | IQM idle [s] | Δ idle vs heuristic "
             "[s] | Field time [s] ↓ | Lower bound [s] | Delivered [kg] ↑ | Collisions ↓ | "
-            "Crop run over [m²] ↓ |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+            "Crop run over [m²] ↓ | Team return ↑ |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         entries: dict[str, dict[int, dict]] = {}
         for e in rows:
@@ -233,7 +246,8 @@ def render_board(out, command: str = "") -> Path:
                 f"{np.mean([x['lower_bound_field_time_s'] for x in m]):.0f} | "
                 f"{_ci([x['delivered_kg'] for x in m])} | "
                 f"{_ci([x['collisions'] for x in m], 1)} | "
-                f"{_ci([x['crop_run_over_m2'] for x in m])} |"
+                f"{_ci([x['crop_run_over_m2'] for x in m])} | "
+                f"{_ci([team_return(x) for x in m])} |"
             )
         lines.append("")
     if commands:
