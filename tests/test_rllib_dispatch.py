@@ -180,16 +180,3 @@ def test_the_board_pairs_seeds_and_ranks_by_combine_idle(tmp_path):
     assert learned[3] == "1/2" and learned[4].startswith("180 [")
     assert learned[6].startswith("-20 [-60, 20]")  # paired: -60 and +20 s
     assert "graincart rank-dispatch ..." in text
-
-
-def test_the_wait_aware_optimising_dispatcher_sends_the_cart_to_a_stopped_combine():
-    # seed 1000, one cart: a combine stops to wait before its tank is full; its intake rate
-    # is then 0, so the optimising dispatcher predicts it never fills and sends no cart.
-    # Once fleet_control counts a waiting combine as due, the first assert fails: then drop
-    # WaitAwareOptimising (agents/dispatch.py), it is that fix.
-    scenario = DispatchScenario(combines=2, carts=1, max_field_s=700.0)
-    stalled = run_episode(scenario, 1000, "optimising")
-    fixed = run_episode(scenario, 1000, "optimising-waitfix")
-    assert stalled["delivered_kg"] == 0.0 < fixed["delivered_kg"]
-    assert fixed["combine_idle_s"] < stalled["combine_idle_s"]
-    assert fixed["harvested_kg"] > stalled["harvested_kg"]

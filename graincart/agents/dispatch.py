@@ -46,22 +46,8 @@ DECIDES_IN = ("staged", "returning")
 REWARD_WEIGHTS = {"idle_min": -1.0, "collision": -10.0, "crop_run_over_m2": -0.1}
 
 
-class WaitAwareOptimising(FleetController):
-    """The ``optimising`` dispatcher with one change, proposed for ``fleet_control``: a
-    combine the controller stops to wait for a cart counts as due now. Stopped, its intake
-    rate is 0, so its predicted full time is infinite and no cart is ever sent (it stalls the
-    harvest with one cart)."""
-
-    def __init__(self, world, staging=None):
-        super().__init__(world, "optimising", staging=staging)
-
-    def _rate(self, i: int) -> float:
-        rate = super()._rate(i)
-        return math.inf if self.waiting[i] else rate
-
-
-BASELINES = {**{d: None for d in DISPATCHERS}, "optimising-waitfix": WaitAwareOptimising}
-"""Baseline dispatchers by name: the controller's own, and the proposed fix."""
+BASELINES = DISPATCHERS
+"""Baseline dispatchers by name (the fleet controller's own)."""
 
 
 class DispatchError(ValueError):
@@ -255,12 +241,7 @@ class FleetDecisions:
         self.fleet.reset(seed=seed)
         if self.dispatcher is not None:
             world, staging = self.fleet.world, self.fleet.setup.staging
-            variant = BASELINES[self.dispatcher]
-            self.fleet.controller = (
-                FleetController(world, self.dispatcher, staging=staging)
-                if variant is None
-                else variant(world, staging=staging)
-            )
+            self.fleet.controller = FleetController(world, self.dispatcher, staging=staging)
         self.tally = _Tally(self.fleet.world, self.fleet.controller)
         self.pending = dict.fromkeys(self.possible_agents, 0.0)
         self.last_order = {a: (None, -math.inf) for a in self.possible_agents}

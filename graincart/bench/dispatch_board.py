@@ -1,9 +1,7 @@
 """The logistics leaderboard of cart dispatch: baseline dispatchers and learned policies on
 the same small fields and evaluation seeds (paired).
 
-An entry is ``heuristic`` or ``optimising`` (the model-based baseline's dispatchers),
-``optimising-waitfix`` (:class:`~graincart.agents.dispatch.WaitAwareOptimising`, a fix
-proposed for the optimising one), or
+An entry is ``heuristic`` or ``optimising`` (the model-based baseline's dispatchers), or
 ``rllib-ppo:DIR`` / ``sb3-ppo:DIR`` (a run folder of ``graincart train-dispatch``). Every
 (entry, fleet, seed) episode is one file ``OUT/episodes/<entry>__<fleet>__seed<S>.json``
 (a rerun skips those written); with the ray engine each is a Ray task. The seed draws the
@@ -45,7 +43,7 @@ BOARD_FILE = "LOGISTICS.md"
 
 
 def parse_entry(text: str) -> tuple[str, str, str | None]:
-    """A baseline (``heuristic``, ``optimising``, ``optimising-waitfix``), ``rllib-ppo:DIR`` or
+    """A baseline (``heuristic``, ``optimising``), ``rllib-ppo:DIR`` or
     ``sb3-ppo:DIR`` (``NAME=`` in front renames it) -> (name, kind, run folder or None)."""
     name, sep, spec = text.partition("=")
     if not sep:

@@ -592,7 +592,8 @@ class FleetController:
                 c, rate = w.combines[i], self._rate(i)
                 full_in = (cap - c.tank_kg) / rate if rate > 0 else math.inf
                 travel = self._travel_s(j, i)
-                full_in = 0.0 if c.state == "done" or c.held else full_in
+                due = c.state == "done" or c.held or self.waiting[i]  # stopped: rate 0
+                full_in = 0.0 if due else full_in
                 cost[a, b] = max(0.0, travel - full_in) + 1e-3 * travel
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
         rows, cols = linear_sum_assignment(np.minimum(cost, 1e9))
