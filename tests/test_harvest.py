@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 import shapely
 
@@ -10,6 +11,7 @@ from graincart.bench.harvest import run_harvest
 from graincart.cli import main
 from graincart.envs.fleet_control import FleetController
 from graincart.envs.fleet_setup import HarvestError, build_fleet
+from graincart.envs.world import wrap_angle
 from graincart.field.boundaries import Field
 from graincart.field.coverage import CoverageError
 
@@ -104,3 +106,26 @@ def test_bad_inputs_fail_in_one_line(tmp_path, capsys):
     code = main(["harvest", "--field", str(tmp_path / "missing.zip"), "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert code == 1 and err.startswith("graincart: error: ") and err.count("\n") == 1
+
+
+def test_a_reversing_rig_steers_its_hitch_back_to_straight():
+    # A rig standing with its cart 0.4 rad off line, reversed by the baseline's law (yaw rate
+    # from the cart's own heading rate minus k phi): the hitch angle decays, it does not
+    # jackknife, and the rig moves backwards at the reversing speed.
+    field = Field(shapely.box(0.0, 0.0, 300.0, 160.0), "", (0.0, 0.0), "box 300 x 160 m", ())
+    setup = build_fleet(field, combines=1, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(world, staging=setup.staging)
+    for _ in range(40):  # turn on the spot a little: the cart stays behind, the hitch bends
+        world.step_fleet([(0.5, 0.6)], [0.0])
+    unit = world.carts[0]
+    phi0 = wrap_angle(unit.tr[2] - unit.ka[2])
+    assert 0.2 < abs(phi0) < 0.6
+    start = np.array(unit.tr[:2])
+    for _ in range(150):  # 15 s back
+        world.step_fleet([controller._reverse(0)], [0.0])
+    phi = wrap_angle(unit.tr[2] - unit.ka[2])
+    assert abs(phi) < 0.3 * abs(phi0)
+    backed = float(np.hypot(*(np.array(unit.tr[:2]) - start)))
+    speed = controller.config.reverse_speed_m_s
+    assert 0.7 * speed * 15.0 < backed < 1.05 * speed * 15.0

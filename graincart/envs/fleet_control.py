@@ -89,7 +89,7 @@ class FleetConfig:
     jam_s: float = 6.0
     backoff_m: float = 8.0
     reverse_speed_m_s: float = 1.0
-    reverse_hitch_rad: float = 0.3
+    reverse_hitch_rad: float = 0.6
 
 
 def c_cap(world: World) -> float:
@@ -369,19 +369,32 @@ class FleetController:
         gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
         return bool(gaps.min() > 0.5 * cart.body_width + cfg.clearance_m + 2.0)
 
+    def _reverse(self, j: int) -> tuple[float, float]:
+        """World (speed, turn) reversing cart j at ``reverse_speed_m_s``, its yaw rate
+        steering the hitch angle phi back to straight: with the cart's heading rate
+        v sin(phi) / L backwards, omega = v sin(phi) / L - k phi gives dphi/dt = -k phi."""
+        w, unit = self.world, self.world.carts[j]
+        v = -self.config.reverse_speed_m_s
+        phi = wrap_angle(unit.tr[2] - unit.ka[2])
+        length = w.vehicles.cart.hitch_length + w.vehicles.hitch_offset
+        omega = v * math.sin(phi) / length - 2.0 * abs(v) / length * phi
+        tr = w.vehicles.tractor
+        if w.vehicles.tractor_model == "car":
+            return v, math.atan(omega * tr.wheelbase / v)
+        return v, omega
+
     def _can_reverse(self, j: int) -> bool:
         """Whether cart j may reverse now: its hitch within ``reverse_hitch_rad`` of
-        straight (reversing makes it grow) and room behind (:meth:`_room_behind`)."""
+        straight (:meth:`_reverse` steers it back) and room behind (:meth:`_room_behind`)."""
         unit = self.world.carts[j]
         hitch = abs(wrap_angle(unit.tr[2] - unit.ka[2]))
         return hitch < self.config.reverse_hitch_rad and self._room_behind(j)
 
     def _back_off(self, j: int, command: tuple[float, float]) -> tuple[float, float] | None:
         """Cart j's reversing command, or None. A cart held for ``jam_s`` by a standing cart
-        in front (:meth:`_blocker`) reverses straight back ``backoff_m`` where there is room
-        (:meth:`_room_behind`) and its hitch stays within half its limit, then plans again;
-        of two that block each other, the higher index backs (the lower if only it has
-        room)."""
+        in front (:meth:`_blocker`) reverses ``backoff_m`` where it can (:meth:`_can_reverse`),
+        then plans again; of two that block each other, the higher index backs (the lower if
+        only it can)."""
         w, plan, unit, cfg = self.world, self.plans[j], self.world.carts[j], self.config
         now = w.time_s
         if unit.state in ("unloading", "departing", "dumping", "staged"):
@@ -391,7 +404,7 @@ class FleetController:
         if plan.back_from is not None:
             moved = math.dist(unit.tr[:2], plan.back_from)
             if moved < cfg.backoff_m and straight:
-                return -cfg.reverse_speed_m_s, 0.0
+                return self._reverse(j)
             plan.back_from, plan.jam_since, plan.path, plan.goal = None, None, None, None
             return None
         k = self._blocker(j) if command[0] <= 0.0 or math.hypot(*unit.tr[3:5]) < 0.1 else None
@@ -403,10 +416,10 @@ class FleetController:
         if now - plan.jam_since < cfg.jam_s or not straight:
             return None
         mutual = self._blocker(k) == j
-        if mutual and j < k and self._room_behind(k):
+        if mutual and j < k and self._can_reverse(k):
             return None  # k backs
         plan.back_from = tuple(unit.tr[:2])
-        return -cfg.reverse_speed_m_s, 0.0
+        return self._reverse(j)
 
     def _in_echelon(self, i: int) -> bool:
         """Whether combine i must hold back: a combine of lower index (one ring further
@@ -442,7 +455,7 @@ class FleetController:
                     x, y, th = unit.tr[:3]
                     alpha = wrap_angle(math.atan2(ny, nx) - th)
                     if abs(alpha) > 0.6 * math.pi and self._can_reverse(j):
-                        return -self.config.reverse_speed_m_s, 0.0  # the way out is behind
+                        return self._reverse(j)  # the way out is behind
                     v = self.speed if abs(alpha) < math.pi / 2 else 2.0
                     return self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
         return None
@@ -837,7 +850,7 @@ class FleetController:
                 side = -side
             if not self._room_to_turn(unit.tr[:3], side):
                 if self._can_reverse(j):
-                    return -self.config.reverse_speed_m_s, 0.0  # back up to make room
+                    return self._reverse(j)  # back up to make room
                 if plan.stuck_since is None:
                     plan.stuck_since = now
                 if now - plan.stuck_since < self.config.stuck_s:
