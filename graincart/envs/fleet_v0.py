@@ -33,7 +33,9 @@ block (2): there (not being swapped), load / capacity.
 ## Rewards
 
 One team reward for every agent, per step: ``-(combines waiting) + delivered kg / 1000
-- 10 * new collisions - crop run over m^2 / 10`` (waiting: idle with a full tank), the sum
+- 10 * new collisions - crop run over m^2 / 10`` (waiting: held with a full tank or, at the
+dispatch level, stopped by the baseline to wait for a cart, as ``graincart harvest`` counts
+idle), the sum
 of its terms weighted by :data:`REWARD_WEIGHTS`.
 
 ## Episode end
@@ -262,7 +264,7 @@ class FleetParallelEnv(ParallelEnv):
         now = self._tallies()
         before, self._previous = self._previous, now
         return {
-            "waiting": float(now["waiting"]),
+            "waiting": (now["idle_s"] - before["idle_s"]) / self.world.control_dt,
             "delivered": (now["delivered_kg"] - before["delivered_kg"]) / 1000.0,
             "collision": float(now["collisions"] - before["collisions"]),
             "crop_run_over": now["crop_run_over_m2"] - before["crop_run_over_m2"],
@@ -271,7 +273,7 @@ class FleetParallelEnv(ParallelEnv):
     def _tallies(self) -> dict:
         w = self.world
         return {
-            "waiting": sum(c.held for c in w.combines),
+            "idle_s": sum(self._idle_s()),
             "delivered_kg": w.ledger()["delivered_kg"],
             "collisions": w.state().collisions,
             "crop_run_over_m2": w.crop.crop_run_over_m2,
@@ -327,13 +329,19 @@ class FleetParallelEnv(ParallelEnv):
             out[agent] = np.clip(obs, -1.0, 1.0, out=obs)
         return out
 
+    def _idle_s(self) -> list[float]:
+        """Each combine's idle time [s]: held with a full tank, and at the dispatch level
+        also stopped by the baseline to wait for a cart (as ``graincart harvest`` counts)."""
+        stops = self.controller.stop_s if self.action_level == "dispatch" else None
+        return [c.idle_s + (stops[i] if stops else 0.0) for i, c in enumerate(self.world.combines)]
+
     def metrics(self) -> dict:
         """The harvest so far: grain accounts [kg], idle [s], collisions, areas [m^2]."""
         w = self.world
         return {
             **w.ledger(),
             "time_s": w.time_s,
-            "combine_idle_s": [c.idle_s for c in w.combines],
+            "combine_idle_s": self._idle_s(),
             "collisions": w.state().collisions,
             "crop_run_over_m2": w.crop.crop_run_over_m2,
             "harvested_area_m2": w.crop.harvested_area_m2,
