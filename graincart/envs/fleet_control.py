@@ -89,7 +89,7 @@ class FleetConfig:
     jam_s: float = 6.0
     backoff_m: float = 8.0
     reverse_speed_m_s: float = 1.0
-    reverse_hitch_rad: float = 0.6
+    reverse_hitch_rad: float = 1.2
 
 
 def c_cap(world: World) -> float:
@@ -331,7 +331,7 @@ class FleetController:
         limit = 0.7 * w.vehicles.max_hitch
         for j, (v, turn) in enumerate(commands):
             hitch = wrap_angle(w.carts[j].tr[2] - w.carts[j].ka[2])
-            if abs(hitch) > limit and turn * hitch > 0.0:
+            if v > 0.0 and abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
         return commands, scales
 
@@ -347,13 +347,13 @@ class FleetController:
         return None
 
     def _room_behind(self, j: int) -> bool:
-        """Whether cart j can reverse ``backoff_m`` straight back: the strip behind its bin
-        is off standing crop and holes, ``clearance_m`` from the other rigs and combines."""
+        """Whether cart j has room to reverse: the 4 m behind its bin are off standing crop
+        and holes, ``clearance_m`` + 2 m from the other rigs and combines."""
         w, cfg = self.world, self.config
         unit, cart = w.carts[j], w.vehicles.cart
         xk, yk, tk = unit.ka[:3]
         rear = w._bcx - 0.5 * cart.bin_length
-        backs = rear - np.arange(0.0, cfg.backoff_m + 2.0 + 1e-9, 1.0)
+        backs = rear - np.arange(0.0, 4.0 + 1e-9, 1.0)
         lateral = np.linspace(-0.5 * cart.body_width, 0.5 * cart.body_width, 3)
         b, lat = np.meshgrid(backs, lateral)
         pts = np.c_[
@@ -392,9 +392,9 @@ class FleetController:
 
     def _back_off(self, j: int, command: tuple[float, float]) -> tuple[float, float] | None:
         """Cart j's reversing command, or None. A cart held for ``jam_s`` by a standing cart
-        in front (:meth:`_blocker`) reverses ``backoff_m`` where it can (:meth:`_can_reverse`),
-        then plans again; of two that block each other, the higher index backs (the lower if
-        only it can)."""
+        in front (:meth:`_blocker`), or pushing against something it touches, reverses
+        ``backoff_m`` where it can (:meth:`_can_reverse`), then plans again; of two carts that
+        block each other, the higher index backs (the lower if only it can)."""
         w, plan, unit, cfg = self.world, self.plans[j], self.world.carts[j], self.config
         now = w.time_s
         if unit.state in ("unloading", "departing", "dumping", "staged"):
@@ -407,15 +407,17 @@ class FleetController:
                 return self._reverse(j)
             plan.back_from, plan.jam_since, plan.path, plan.goal = None, None, None, None
             return None
-        k = self._blocker(j) if command[0] <= 0.0 or math.hypot(*unit.tr[3:5]) < 0.1 else None
-        if k is None:
+        held = command[0] <= 0.0 or math.hypot(*unit.tr[3:5]) < 0.1
+        k = self._blocker(j) if held else None
+        pressed = held and command[0] > 0.0 and w.in_contact(j)  # pushing against something
+        if k is None and not pressed:
             plan.jam_since = None
             return None
         if plan.jam_since is None:
             plan.jam_since = now
         if now - plan.jam_since < cfg.jam_s or not straight:
             return None
-        mutual = self._blocker(k) == j
+        mutual = k is not None and self._blocker(k) == j
         if mutual and j < k and self._can_reverse(k):
             return None  # k backs
         plan.back_from = tuple(unit.tr[:2])

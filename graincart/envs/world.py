@@ -1131,6 +1131,10 @@ class World:
                     self.truck_back_s[k] = self.time_s + truck.swap_s
                     break
 
+    def in_contact(self, j: int) -> bool:
+        """Whether tractor-cart j touches another body now (a contact is open)."""
+        return self._contacts.open_by_unit[j] > 0
+
     def truck_ready(self, k: int) -> bool:
         """Whether truck ``k`` stands at its point (not away being swapped)."""
         return self.truck_back_s[k] <= self.time_s
