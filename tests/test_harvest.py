@@ -60,7 +60,8 @@ def test_combines_open_the_field_in_echelon_and_keep_their_distance():
         world.step_fleet(*controller.act())
         gaps.append(math.dist(world.combines[0].pose[:2], world.combines[1].pose[:2]))
     assert gaps[0] < 0.5 * echelon  # side by side at the start
-    assert min(gaps[round(60.0 / world.control_dt) :]) > 0.8 * echelon
+    # (at the ring's corners the inner one turns inside: the straight-line gap shrinks)
+    assert min(gaps[round(60.0 / world.control_dt) :]) > 0.5 * echelon
     assert world.combines[1].tau > world.combines[1].track.t_start + 60.0  # it does go
 
 

@@ -424,19 +424,22 @@ class FleetController:
         return self._reverse(j)
 
     def _in_echelon(self, i: int) -> bool:
-        """Whether combine i must hold back: a combine of lower index (one ring further
-        out while they open the field) runs less than ``echelon_m`` ahead of it, within one
-        and a half header widths to either side."""
+        """Whether combine i must hold back: a combine of lower index runs the same way one
+        swath to the side (one ring further out while they open the field), less than
+        ``echelon_m`` ahead of it."""
         w = self.world
         x, y, th = w.combines[i].pose
         cs, sn = math.cos(th), math.sin(th)
-        reach = 1.5 * w.vehicles.combine.header_width
+        width = w.vehicles.combine.header_width
         for other in w.combines[:i]:
-            if other.state == "done":
+            if other.state == "done" or abs(wrap_angle(other.pose[2] - th)) > 0.5:
                 continue
             dx, dy = other.pose[0] - x, other.pose[1] - y
             along, across = cs * dx + sn * dy, -sn * dx + cs * dy
-            if -0.5 * reach < along < self.config.echelon_m and abs(across) < reach:
+            if (
+                -0.75 * width < along < self.config.echelon_m
+                and 0.5 * width < abs(across) < 1.5 * width
+            ):
                 return True
         return False
 
@@ -851,8 +854,9 @@ class FleetController:
             if not self._room_to_turn(unit.tr[:3], side):
                 side = -side
             if not self._room_to_turn(unit.tr[:3], side):
-                if self._can_reverse(j):
-                    return self._reverse(j)  # back up to make room
+                if self._can_reverse(j):  # back up backoff_m to make room (see _back_off)
+                    plan.back_from = tuple(unit.tr[:2])
+                    return self._reverse(j)
                 if plan.stuck_since is None:
                     plan.stuck_since = now
                 if now - plan.stuck_since < self.config.stuck_s:
