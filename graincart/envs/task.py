@@ -82,20 +82,27 @@ def check_joint_actions(env_name: str, agents: list[str], actions: dict) -> None
         )
 
 
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+"""Action dtypes whose ``tolist`` gives the float64 values directly."""
+
+
 def checked_action(action, size: int, name: str = "action") -> list[float]:
     """``action`` as ``size`` floats clipped to [-1, 1]; ValueError naming ``name`` if it
     is not real numbers (strings, complex numbers, objects and booleans are refused, not
     converted), has another shape, or is not finite."""
-    try:
-        raw = np.asarray(action)
-    except (TypeError, ValueError):  # e.g. ragged nesting
-        raw = None
-    if raw is None or raw.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be {size} real numbers, got {action!r}")
-    a = raw.astype(np.float64)
-    if a.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got shape {a.shape}")
-    values = a.tolist()
+    if type(action) is np.ndarray and action.dtype in _FLOATS and action.shape == (size,):
+        values = action.tolist()  # the float64 values astype would give, without a copy
+    else:
+        try:
+            raw = np.asarray(action)
+        except (TypeError, ValueError):  # e.g. ragged nesting
+            raw = None
+        if raw is None or raw.dtype.kind not in "iuf":
+            raise ValueError(f"{name} must be {size} real numbers, got {action!r}")
+        a = raw.astype(np.float64)
+        if a.shape != (size,):
+            raise ValueError(f"{name} must have shape ({size},), got shape {a.shape}")
+        values = a.tolist()
     if not all(map(math.isfinite, values)):
         raise ValueError(f"{name} must be finite, got {values}")
     return [min(max(x, -1.0), 1.0) for x in values]
@@ -103,7 +110,7 @@ def checked_action(action, size: int, name: str = "action") -> list[float]:
 
 def weighted(weights: dict[str, float], terms: dict[str, float]) -> float:
     """The reward: ``sum(weights[k] * terms[k])``."""
-    return sum(weights[k] * v for k, v in terms.items())
+    return sum([weights[k] * v for k, v in terms.items()])
 
 
 def check_weights(name: str, weights, defaults: dict[str, float]) -> dict[str, float]:
@@ -431,14 +438,19 @@ class FormationTask:
         m["unloading"] += s.unloading
         m["inside_unloading"] += s.spout_inside and s.unloading
         m["distance_sum"] += s.spout_to_cart_m
-        m["distance_max"] = max(m["distance_max"], s.spout_to_cart_m)
-        m["min_clearance_m"] = min(m["min_clearance_m"], s.min_clearance_m)
-        m["max_abs_hitch_rad"] = max(m["max_abs_hitch_rad"], abs(s.hitch_rad))
-        m["max_abs_steer_rad"] = max(m["max_abs_steer_rad"], abs(s.steer_rad))
         m["steer_violations"] += self.steer_violation
         m["hitch_violations"] += self.hitch_violation
         m["cart_error_sq"] += err * err
-        m["cart_error_max"] = max(m["cart_error_max"], err)
+        for key, value in (
+            ("distance_max", s.spout_to_cart_m),
+            ("max_abs_hitch_rad", abs(s.hitch_rad)),
+            ("max_abs_steer_rad", abs(s.steer_rad)),
+            ("cart_error_max", err),
+        ):
+            if value > m[key]:
+                m[key] = value
+        if s.min_clearance_m < m["min_clearance_m"]:
+            m["min_clearance_m"] = s.min_clearance_m
 
     # ------------------------------------------------------------------ readouts
     def cart_error(self) -> tuple[float, float]:
@@ -464,17 +476,17 @@ class FormationTask:
             ky,
         )
 
-    def _preview(self, theta: float) -> list[float]:
-        """Combine positions ahead (track time ``k * preview_dt * speed_scale``) minus its
-        current one, in a frame at ``theta``, normalised."""
+    def _preview(self, theta: float, out: list[float]) -> None:
+        """Append to ``out`` the combine positions ahead (track time ``k * preview_dt *
+        speed_scale``) minus its current one, in a frame at ``theta``, normalised."""
         s = self.state
         pose, k = self.world.track.pose, self._preview_scale
-        out = []
+        c, sn = math.cos(theta), math.sin(theta)
+        tau, rate, xc, yc = s.tau, s.speed_scale, s.combine_x, s.combine_y
         for dt in self._preview_dt:
-            x, y, _ = pose(s.tau + dt * s.speed_scale)
-            px, py = _to_frame(x - s.combine_x, y - s.combine_y, theta)
-            out += (px * k, py * k)
-        return out
+            x, y, _ = pose(tau + dt * rate)
+            x, y = x - xc, y - yc
+            out += ((c * x + sn * y) * k, (c * y - sn * x) * k)
 
     def _grain(self) -> list[float]:
         s, v = self.state, self.vehicles
@@ -493,26 +505,24 @@ class FormationTask:
         rx, ry = _to_frame(xc - xt, yc - yt, th)
         rel = s.combine_theta - th
         k, p = self._spout_scale, self._pos_scale
-        obs = np.array(
-            [
-                ex * k,
-                ey * k,
-                s.hitch_rad / JACKKNIFE_RAD,
-                s.tractor_v / tr.max_speed,
-                s.tractor_omega / tr.max_yaw_rate,
-                s.combine_speed / tr.max_speed,
-                s.combine_yaw_rate / tr.max_yaw_rate,
-                rx * p,
-                ry * p,
-                math.sin(rel),
-                math.cos(rel),
-                *self._preview(th),
-                *self._grain(),
-                *self.action,
-            ],
-            dtype=np.float32,
-        )
-        return np.clip(obs, -1.0, 1.0, out=obs)
+        values = [
+            ex * k,
+            ey * k,
+            s.hitch_rad / JACKKNIFE_RAD,
+            s.tractor_v / tr.max_speed,
+            s.tractor_omega / tr.max_yaw_rate,
+            s.combine_speed / tr.max_speed,
+            s.combine_yaw_rate / tr.max_yaw_rate,
+            rx * p,
+            ry * p,
+            math.sin(rel),
+            math.cos(rel),
+        ]
+        self._preview(th, values)
+        values += self._grain()
+        values += self.action
+        obs = np.array(values, dtype=np.float32)
+        return obs.clip(-1.0, 1.0, out=obs)
 
     def combine_observation(self, speed_range: tuple[float, float]) -> np.ndarray:
         """The combine's observation (table in ``GrainCartParallelEnv``), clipped to [-1, 1]."""
@@ -529,27 +539,25 @@ class FormationTask:
         trim = (s.speed_scale - 1.0) / ((1.0 - lo) if s.speed_scale < 1.0 else (hi - 1.0))
         track = self.world.track
         k, p = self._spout_scale, self._pos_scale
-        obs = np.array(
-            [
-                s.combine_speed / (MAX_SPEED_FACTOR * v.combine.max_speed),
-                s.combine_yaw_rate / v.tractor.max_yaw_rate,
-                trim,
-                ex * k,
-                ey * k,
-                fx * p,
-                fy * p,
-                math.sin(rel),
-                math.cos(rel),
-                rx * p,
-                ry * p,
-                s.min_clearance_m * p,
-                (s.tau - track.t_start) / (track.t_end - track.t_start),
-                *self._preview(th),
-                *self._grain(),
-            ],
-            dtype=np.float32,
-        )
-        return np.clip(obs, -1.0, 1.0, out=obs)
+        values = [
+            s.combine_speed / (MAX_SPEED_FACTOR * v.combine.max_speed),
+            s.combine_yaw_rate / v.tractor.max_yaw_rate,
+            trim,
+            ex * k,
+            ey * k,
+            fx * p,
+            fy * p,
+            math.sin(rel),
+            math.cos(rel),
+            rx * p,
+            ry * p,
+            s.min_clearance_m * p,
+            (s.tau - track.t_start) / (track.t_end - track.t_start),
+        ]
+        self._preview(th, values)
+        values += self._grain()
+        obs = np.array(values, dtype=np.float32)
+        return obs.clip(-1.0, 1.0, out=obs)
 
     def reward_terms(self) -> dict[str, float]:
         """The tractor's reward terms this step, each in [0, 1]:

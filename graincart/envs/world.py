@@ -301,23 +301,21 @@ def _box(corners: np.ndarray) -> tuple[float, float, float, float]:
     return (*((lo + hi) / 2.0).tolist(), *((hi - lo) / 2.0).tolist())
 
 
-def _gap(points, c, s, tx, ty, boxes, best: float) -> float:
+def _gap(points, c, s, tx, ty, box, best: float) -> float:
     """Smallest of ``best`` and the signed distances from ``points`` (rotated by (c, s),
-    shifted by (tx, ty)) to ``boxes`` (see :func:`_box`) [m]."""
+    shifted by (tx, ty)) to ``box`` (see :func:`_box`) [m]."""
+    cx, cy, hx, hy = box
     for px, py in points:
-        qx = c * px - s * py + tx
-        qy = s * px + c * py + ty
-        for cx, cy, hx, hy in boxes:
-            ex = abs(qx - cx) - hx
-            ey = abs(qy - cy) - hy
-            if ex > 0.0:
-                d = math.hypot(ex, ey) if ey > 0.0 else ex
-            elif ey > 0.0:
-                d = ey
-            else:
-                d = ex if ex > ey else ey
-            if d < best:
-                best = d
+        ex = abs(c * px - s * py + tx - cx) - hx
+        ey = abs(s * px + c * py + ty - cy) - hy
+        if ex > 0.0:
+            d = math.hypot(ex, ey) if ey > 0.0 else ex
+        elif ey > 0.0:
+            d = ey
+        else:
+            d = ex if ex > ey else ey
+        if d < best:
+            best = d
     return best
 
 
@@ -357,15 +355,15 @@ class _Clearance:
             for f_corners, f_box in self._fixed:
                 ex = abs(mx - f_box[0]) - f_box[2]
                 ey = abs(my - f_box[1]) - f_box[3]
-                bound = math.hypot(max(ex, 0.0), max(ey, 0.0)) - radius
-                pairs.append((bound, corners, (cr, sr, tx, ty), f_box, f_corners, back, box))
+                bound = math.hypot(ex if ex > 0.0 else 0.0, ey if ey > 0.0 else 0.0) - radius
+                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, back, box))
         pairs.sort(key=itemgetter(0))
         best = math.inf
-        for bound, corners, there, f_box, f_corners, back, box in pairs:
+        for bound, corners, cr, sr, tx, ty, f_box, f_corners, back, box in pairs:
             if bound >= best:
                 break
-            best = _gap(corners, *there, (f_box,), best)
-            best = _gap(f_corners, *back, (box,), best)
+            best = _gap(corners, cr, sr, tx, ty, f_box, best)
+            best = _gap(f_corners, *back, box, best)
         return best
 
 
@@ -902,8 +900,12 @@ class World:
 
     def _substeps(self) -> None:
         """The control period's physics substeps, for every combine and tractor-cart."""
-        h, field, step = self.h, self.crop is not None, self._space.step
+        h, field = self.h, self.crop is not None
+        # Space.step without its wrapper: the world adds and removes nothing during a step
+        # and registers no post-step callbacks (what the wrapper handles around this call).
+        step, space = _lib.cpSpaceStep, self._space._space
         combines, carts, grain = self.combines, self.carts, self._grain
+        place, drive, trucks = self._place_combine, self._drive, self.trucks
         cap = self.vehicles.combine.tank_capacity_kg
         if field:
             before = [u.pose for u in combines]
@@ -920,10 +922,10 @@ class World:
                     if unit.held or ended:
                         dtau = 0.0
                 unit.dtau = dtau
-                unit.distance, unit.next_pose = self._place_combine(unit, dtau)
+                unit.distance, unit.next_pose = place(unit, dtau)
             for unit in carts:
-                self._drive(unit, *unit.command)
-            step(h)
+                drive(unit, *unit.command)
+            step(space, h)
             for unit in combines:
                 unit.pose = unit.next_pose
                 unit.tau += unit.dtau
@@ -932,7 +934,7 @@ class World:
             self.time_s += h
             for unit in combines:
                 grain(unit, 0.0 if field else unit.distance, unit.dtau)
-            if self.trucks:
+            if trucks:
                 self._dump()
         for unit, tr in zip(carts, start, strict=True):
             unit.distance_m += math.hypot(unit.tr[0] - tr[0], unit.tr[1] - tr[1])
@@ -1233,41 +1235,44 @@ class World:
         bx, by = xk + self._bcx * math.cos(tk), yk + self._bcx * math.sin(tk)
         n = len(self.combines)
         gnss = self._gnss
-        return WorldState(
-            time_s=self.time_s,
-            tau=unit.tau,
-            speed_scale=unit.speed_scale,
-            combine_x=xc,
-            combine_y=yc,
-            combine_theta=tc,
-            combine_speed=math.hypot(vcx, vcy),
-            combine_yaw_rate=wc,
-            tractor_x=xt,
-            tractor_y=yt,
-            tractor_theta=tt,
-            tractor_v=v_fwd,
-            tractor_omega=wt,
-            steer_rad=steer,
-            cart_x=xk,
-            cart_y=yk,
-            cart_theta=tk,
-            hitch_rad=wrap_angle(tt - tk),
-            spout_x=sx,
-            spout_y=sy,
-            bin_x=bx,
-            bin_y=by,
-            spout_to_cart_m=math.hypot(sx - bx, sy - by),
-            spout_inside=self._spout_over(sx, sy, target),
-            unloading=self._discharging(unit),
-            harvested_kg=unit.harvested_kg,
-            tank_kg=unit.tank_kg,
-            cart_kg=target.cart_kg,
-            transferred_kg=unit.transferred_kg,
-            spilled_kg=unit.spilled_kg,
-            collisions=self._contacts.begins,
-            min_clearance_m=self.gaps[combine][cart],
-            track_done=unit.tau >= unit.track.t_end - 1e-9,
-            gnss=(*gnss[2 * combine : 2 * combine + 2], *gnss[2 * (n + cart) : 2 * (n + cart) + 2]),
+        return WorldState(  # positional (keywords cost 3 us)
+            self.time_s,  # time_s
+            unit.tau,  # tau
+            unit.speed_scale,  # speed_scale
+            xc,  # combine_x
+            yc,  # combine_y
+            tc,  # combine_theta
+            math.hypot(vcx, vcy),  # combine_speed
+            wc,  # combine_yaw_rate
+            xt,  # tractor_x
+            yt,  # tractor_y
+            tt,  # tractor_theta
+            v_fwd,  # tractor_v
+            wt,  # tractor_omega
+            steer,  # steer_rad
+            xk,  # cart_x
+            yk,  # cart_y
+            tk,  # cart_theta
+            wrap_angle(tt - tk),  # hitch_rad
+            sx,  # spout_x
+            sy,  # spout_y
+            bx,  # bin_x
+            by,  # bin_y
+            math.hypot(sx - bx, sy - by),  # spout_to_cart_m
+            self._spout_over(sx, sy, target),  # spout_inside
+            self._discharging(unit),  # unloading
+            unit.harvested_kg,  # harvested_kg
+            unit.tank_kg,  # tank_kg
+            target.cart_kg,  # cart_kg
+            unit.transferred_kg,  # transferred_kg
+            unit.spilled_kg,  # spilled_kg
+            self._contacts.begins,  # collisions
+            self.gaps[combine][cart],  # min_clearance_m
+            unit.tau >= unit.track.t_end - 1e-9,  # track_done
+            (
+                *gnss[2 * combine : 2 * combine + 2],
+                *gnss[2 * (n + cart) : 2 * (n + cart) + 2],
+            ),  # gnss
         )
 
     def _spout_over(self, sx: float, sy: float, target: _Cart) -> bool:
