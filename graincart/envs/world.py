@@ -218,7 +218,8 @@ class TrackTable:
             dt = tau - self.t_start - self._last * self.h
             j = self._last
             return self.x[j] + self._vx * dt, self.y[j] + self._vy * dt, self.theta[j]
-        i = max(i, 0)
+        if i < 0:
+            i = 0
         f = u - i
         x, y, th = self.x, self.y, self.theta
         return (
@@ -627,6 +628,7 @@ class World:
         self._car = vehicles.tractor_model == "car"
         tr, cart = vehicles.tractor, vehicles.cart
         self._cg = TRACTOR_CG_FRACTION * tr.wheelbase
+        self._front_arm = tr.wheelbase - self._cg
         self._turn_limit = tr.max_steer if self._car else tr.max_yaw_rate
         self._dv_max = tr.max_accel * self.h
         self._bcx = cart.bin_center_x
@@ -1028,7 +1030,7 @@ class World:
         vx += jx * c * inv_m
         vy += jx * s * inv_m
         if self._car:
-            fx, fy = (tr.wheelbase - cg) * c, (tr.wheelbase - cg) * s
+            fx, fy = self._front_arm * c, self._front_arm * s
             nx, ny = -math.sin(th + turn), math.cos(th + turn)
             for _ in range(FRICTION_PASSES):
                 vx, vy, w = _cancel(vx, vy, w, rx, ry, -s, c, inv_m, inv_i, j_rear)
@@ -1180,18 +1182,21 @@ class World:
         gaps = []
         open_by_unit = self._contacts.open_by_unit
         far = len(self.combines) * len(self.carts) > 1  # the single pair is always measured
+        clearance = self._clearance
         for unit in self.combines:
-            row = []
+            pose, row = unit.pose, []
             for j, target in enumerate(self.carts):
-                d = math.hypot(unit.pose[0] - target.tr[0], unit.pose[1] - target.tr[1])
-                if far and d > FAR_PAIR_M:
-                    row.append(d - FAR_PAIR_M / 2.0)  # a lower bound on the gap
-                    continue
-                gap = self._clearance(unit.pose, target.tr[:3], target.ka[:3])
+                tr = target.tr
+                if far:
+                    d = math.hypot(pose[0] - tr[0], pose[1] - tr[1])
+                    if d > FAR_PAIR_M:
+                        row.append(d - FAR_PAIR_M / 2.0)  # a lower bound on the gap
+                        continue
+                gap = clearance(pose, tr[:3], target.ka[:3])
                 row.append(min(gap, 0.0) if open_by_unit[j] > 0 else gap)
             gaps.append(row)
         self.gaps = gaps
-        self.min_clearance_m = min(min(row) for row in gaps)
+        self.min_clearance_m = min(map(min, gaps))
         if self._contacts.open > 0:
             self.min_clearance_m = min(self.min_clearance_m, 0.0)
         fix = [x for u in self.combines for x in u.pose[:2]]
