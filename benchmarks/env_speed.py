@@ -3,6 +3,9 @@
 Measures, with ``gymnasium.make`` (wrappers included):
 
 * random actions, single process;
+* GrainCartField-v0 (one learning cart in the 2x2 whole-field world on the default field,
+  the baseline running every other machine), random actions, single process
+  (``--field-steps``; its reset, which plans the field, is not timed);
 * a policy (``--policy planner``: ``graincart.agents.planner_policy.FlatnessPlannerPolicy``,
   constructed with the env; called obs -> action, or through an SB3-style
   ``predict(obs) -> (action, state)``; reported unavailable where it does not exist);
@@ -11,7 +14,8 @@ Measures, with ``gymnasium.make`` (wrappers included):
 
 Usage::
 
-    .venv/bin/python benchmarks/env_speed.py [--steps 20000] [--policy planner] [--json]
+    .venv/bin/python benchmarks/env_speed.py [--steps 20000] [--field-steps 2000]
+        [--policy planner] [--json]
     .venv/bin/python benchmarks/env_speed.py --profile   # where the step time goes
 """
 
@@ -31,7 +35,7 @@ import numpy as np
 
 import graincart  # noqa: F401  (registers GrainCart-v0)
 
-GRAINCART, CARTPOLE = "GrainCart-v0", "CartPole-v1"
+GRAINCART, FIELD, CARTPOLE = "GrainCart-v0", "GrainCartField-v0", "CartPole-v1"
 
 
 def steps_per_second(
@@ -102,12 +106,17 @@ def profile(steps: int, top: int = 25) -> str:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20000, help="steps per measurement")
+    parser.add_argument(
+        "--field-steps", type=int, default=2000, help=f"steps of {FIELD} (0: skip it)"
+    )
     parser.add_argument("--policy", choices=("planner",), help="also time this policy")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--profile", action="store_true", help="print a cProfile and exit")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
+    if args.field_steps < 0:
+        parser.error(f"--field-steps must be >= 0, got {args.field_steps}")
     if args.profile:
         print(profile(args.steps))
         return {}
@@ -116,6 +125,9 @@ def main(argv: list[str] | None = None) -> dict:
         "cartpole_sps": steps_per_second(CARTPOLE, 5 * args.steps),
         "graincart_random_sps": steps_per_second(GRAINCART, args.steps),
         "graincart_planner_sps": None,
+        "field_random_sps": (
+            steps_per_second(FIELD, args.field_steps) if args.field_steps else None
+        ),
     }
     if args.policy == "planner":
         policy = planner_policy()
@@ -125,7 +137,8 @@ def main(argv: list[str] | None = None) -> dict:
             result["graincart_planner_sps"] = steps_per_second(GRAINCART, args.steps, policy)
     result["graincart_subproc2_sps"] = subproc_steps_per_second(GRAINCART, args.steps)
     result["cartpole_subproc2_sps"] = subproc_steps_per_second(CARTPOLE, args.steps)
-    for key in ("graincart_random_sps", "graincart_planner_sps", "graincart_subproc2_sps"):
+    keys = ("graincart_random_sps", "graincart_planner_sps", "field_random_sps")
+    for key in (*keys, "graincart_subproc2_sps"):
         base = "cartpole_subproc2_sps" if "subproc" in key else "cartpole_sps"
         value = result[key]
         result[key.replace("_sps", "_vs_cartpole")] = (
@@ -138,6 +151,7 @@ def main(argv: list[str] | None = None) -> dict:
         rows = [
             ("random, 1 process", "graincart_random_sps", "cartpole_sps"),
             ("planner policy, 1 process", "graincart_planner_sps", "cartpole_sps"),
+            (f"{FIELD} random", "field_random_sps", "cartpole_sps"),
             ("random, SubprocVecEnv x2", "graincart_subproc2_sps", "cartpole_subproc2_sps"),
         ]
         print(f"{'':28s}{GRAINCART:>16s}{CARTPOLE:>16s}{'ratio':>9s}")

@@ -271,3 +271,29 @@ def test_bad_fleet_parameters_name_themselves(kwargs, match):
     kwargs.setdefault("trajectory", [straight()])
     with pytest.raises(WorldError, match=match):
         World(preset("full-scale"), kwargs.pop("trajectory"), **kwargs)
+
+
+def test_free_points_follow_the_cuts_and_the_holes():
+    """free_points (kept up to date as the headers cut) against the grid looked up directly,
+    and each cut's grain against the cells it turned from standing to cut."""
+    field = shapely.box(0.0, 0.0, 60.0, 40.0).difference(shapely.Point(30.0, 20.0).buffer(5.0))
+    crop = CropGrid.from_polygon(field, 0.8, 1.0, margin_m=3.0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        x, y, th = rng.uniform(0.0, 60.0), rng.uniform(0.0, 40.0), rng.uniform(-3.0, 3.0)
+        step = rng.uniform(0.0, 2.0)
+        before = crop.standing().copy()
+        end = (x + step * math.cos(th), y + step * math.sin(th), th + 0.02)
+        kg = crop.cut((x, y, th), end, 2.0, 3.0)
+        assert kg == pytest.approx(0.8 * (before & ~crop.standing()).sum(), rel=1e-12)
+    pts = rng.uniform((-10.0, -10.0), (75.0, 55.0), (5000, 2))
+    ix = np.floor((pts[:, 0] - crop.x0) / crop.cell_m).astype(int)
+    iy = np.floor((pts[:, 1] - crop.y0) / crop.cell_m).astype(int)
+    ny, nx = crop.shape
+    on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    expected = np.zeros(len(pts), bool)
+    expected[on] = ~crop.standing()[iy[on], ix[on]] & ~crop.blocked[iy[on], ix[on]]
+    assert np.array_equal(crop.free_points(pts), expected)
+    assert expected.any() and not expected.all() and crop.cut_cells > 0
+    pond = shapely.contains_xy(shapely.Point(30.0, 20.0).buffer(4.0), pts[:, 0], pts[:, 1])
+    assert pond.any() and not crop.free_points(pts[pond]).any()

@@ -55,6 +55,8 @@ class CropGrid:
         self.field_area_m2 = float(self._inside.sum()) * self.cell_area_m2
         self.total_kg = float(self._cell_kg.sum())
         self.blocked = np.zeros(inside.shape, bool) if blocked is None else np.asarray(blocked)
+        self._origin = np.array([[self.x0], [self.y0]])
+        self._bars: dict[tuple[float, float], list[float]] = {}
         self.reset()
 
     @classmethod
@@ -88,6 +90,7 @@ class CropGrid:
     def reset(self) -> None:
         """Every field cell standing again; the tallies at zero."""
         self._standing = self._inside.copy()
+        self._free = ~self._standing & ~self.blocked.ravel()  # free_points'; cut updates it
         self._trafficked = np.zeros_like(self._inside)
         self.cut_cells = 0
         self.harvested_kg = 0.0
@@ -107,56 +110,76 @@ class CropGrid:
         """(ny, nx) bool: the cells still standing."""
         return self._standing.reshape(self.shape)
 
-    def _cells(self, points: np.ndarray) -> np.ndarray:
-        """Flat indices of the cells under ``points`` (k, 2) [m]; -1 off the grid."""
-        ix = np.floor((points[:, 0] - self.x0) / self.cell_m).astype(np.int64)
-        iy = np.floor((points[:, 1] - self.y0) / self.cell_m).astype(np.int64)
+    def _cells(self, xy: np.ndarray) -> np.ndarray:
+        """Flat indices of the cells under the points ``xy`` (2, k) [m]; -1 off the grid."""
+        ix, iy = np.floor((xy - self._origin) / self.cell_m).astype(np.int64)
         ny, nx = self.shape
-        on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        # as unsigned, a negative index is huge: one comparison per axis
+        on = (ix.view(np.uint64) < nx) & (iy.view(np.uint64) < ny)
         return np.where(on, iy * nx + ix, -1)
 
     def free_points(self, points: np.ndarray) -> np.ndarray:
         """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
         off holes."""
-        cells = self._cells(np.asarray(points, float))
+        cells = self._cells(np.asarray(points, float).T)
         on = cells >= 0
-        safe = np.where(on, cells, 0)
-        return on & ~self._standing[safe] & ~self.blocked.ravel()[safe]
+        return on & self._free[np.where(on, cells, 0)]
 
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:
         """Cut the cells under a cutter bar ``front`` metres ahead of a combine pose, ``2 *
         half_width`` wide, as it moves from ``pose0`` to ``pose1`` (x, y, theta); returns
         their grain [kg]. The bar is sampled every half cell across and along the move."""
         step = 0.5 * self.cell_m
-        across = np.linspace(-half_width, half_width, math.ceil(2.0 * half_width / step) + 1)
+        across = self._bars.get((half_width, step))
+        if across is None:
+            n = math.ceil(2.0 * half_width / step) + 1
+            across = np.linspace(-half_width, half_width, n).tolist()
+            self._bars[half_width, step] = across
         moved = math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
         f = np.arange(1, math.ceil(moved / step) + 1)[:, None] / max(math.ceil(moved / step), 1)
         p0, p1 = np.asarray(pose0, float), np.asarray(pose1, float)
         x, y, th = (p0 + f * (p1 - p0)).T
-        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-        px = x[:, None] + c * front - s * across
-        py = y[:, None] + s * front + c * across
-        cells = self._cells(np.c_[px.ravel(), py.ravel()])
-        cells = cells[cells >= 0]
-        cells = np.unique(cells[self._standing[cells]])
-        if not cells.size:
+        c, s = np.cos(th), np.sin(th)
+        # The bar's samples x + c front - s a, y + s front + c a, in plain floats (a few
+        # dozen points a call: faster than numpy on arrays this small).
+        x0, y0, cell = self.x0, self.y0, self.cell_m
+        ny, nx = self.shape
+        standing, new = self._standing, set()
+        rows = np.array([x + c * front, y + s * front, -s, c]).T.tolist()
+        for bx, by, ux, uy in rows:
+            for a in across:
+                ix = math.floor((bx + ux * a - x0) / cell)
+                iy = math.floor((by + uy * a - y0) / cell)
+                if 0 <= ix < nx and 0 <= iy < ny and standing[iy * nx + ix]:
+                    new.add(iy * nx + ix)
+        if not new:
             return 0.0
+        cells = np.array(sorted(new))  # np.unique's order: the grain sums as before
         self._standing[cells] = False
+        self._free[cells] = ~self.blocked.ravel()[cells]
         self.cut_cells += cells.size
         kg = float(self._cell_kg[cells].sum())
         self.harvested_kg += kg
         return kg
 
-    def traffic(self, before: np.ndarray, after: np.ndarray, tyre_width_m: float) -> None:
-        """Wheels moved from ``before`` to ``after`` (k, 2) [m]: the cells under their
-        track midpoints are trafficked, and where those cells stand, the track length
-        times the tyre width is crop run over."""
-        mid = 0.5 * (before + after)
-        length = np.hypot(*(after - before).T)
-        cells = self._cells(mid)
-        on = cells >= 0
-        cells, length = cells[on], length[on]
-        self._trafficked[cells] = True
-        crop = self._standing[cells]
-        if crop.any():
-            self.crop_run_over_m2 += float(length[crop].sum()) * tyre_width_m
+    def traffic(self, before, after, tyre_width_m: float) -> None:
+        """Wheels moved from ``before`` to ``after`` (k (x, y) pairs each) [m]: the cells
+        under their track midpoints are trafficked, and where those cells stand, the track
+        length times the tyre width is crop run over. (A handful of wheels: plain floats
+        beat numpy here.)"""
+        x0, y0, cell = self.x0, self.y0, self.cell_m
+        ny, nx = self.shape
+        standing, trafficked = self._standing, self._trafficked
+        dx, dy = [], []
+        for (xa, ya), (xb, yb) in zip(before, after, strict=True):
+            ix = math.floor((0.5 * (xa + xb) - x0) / cell)
+            iy = math.floor((0.5 * (ya + yb) - y0) / cell)
+            if 0 <= ix < nx and 0 <= iy < ny:
+                k = iy * nx + ix
+                trafficked[k] = True
+                if standing[k]:
+                    dx.append(xb - xa)
+                    dy.append(yb - ya)
+        if dx:
+            length = np.hypot(dx, dy)  # numpy's hypot, as the totals have always used
+            self.crop_run_over_m2 += float(length.sum()) * tyre_width_m

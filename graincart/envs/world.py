@@ -1129,24 +1129,22 @@ class World:
         """Whether truck ``k`` stands at its point (not away being swapped)."""
         return self.truck_back_s[k] <= self.time_s
 
-    def _wheels(self, unit: _Cart) -> np.ndarray:
-        """World positions of a tractor's and its cart's wheels (4 + 2 points) [m]."""
+    def _wheels(self, unit: _Cart) -> list[tuple[float, float]]:
+        """World positions (x, y) of a tractor's and its cart's wheels (4 + 2 points) [m]."""
         v = self.vehicles
         half_t, half_k = 0.5 * v.tractor.track, 0.5 * (v.cart.body_width - TYRE_WIDTH_M)
         xt, yt, tt = unit.tr[:3]
         xk, yk, tk = unit.ka[:3]
         ct, st, ck, sk = math.cos(tt), math.sin(tt), math.cos(tk), math.sin(tk)
         wb = v.tractor.wheelbase
-        return np.array(
-            [
-                (xt - st * half_t, yt + ct * half_t),
-                (xt + st * half_t, yt - ct * half_t),
-                (xt + wb * ct - st * half_t, yt + wb * st + ct * half_t),
-                (xt + wb * ct + st * half_t, yt + wb * st - ct * half_t),
-                (xk - sk * half_k, yk + ck * half_k),
-                (xk + sk * half_k, yk - ck * half_k),
-            ]
-        )
+        return [
+            (xt - st * half_t, yt + ct * half_t),
+            (xt + st * half_t, yt - ct * half_t),
+            (xt + wb * ct - st * half_t, yt + wb * st + ct * half_t),
+            (xt + wb * ct + st * half_t, yt + wb * st - ct * half_t),
+            (xk - sk * half_k, yk + ck * half_k),
+            (xk + sk * half_k, yk - ck * half_k),
+        ]
 
     def _field(self, before, wheels) -> None:
         """After a control period on a crop grid: the headers cut their cells into the
