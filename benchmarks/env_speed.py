@@ -41,18 +41,20 @@ GRAINCART, FIELD, CARTPOLE = "GrainCart-v0", "GrainCartField-v0", "CartPole-v1"
 def steps_per_second(
     env_id: str, steps: int, policy: Callable[[gym.Env], Callable] | None = None
 ) -> float:
-    """Env steps/s over ``steps`` steps (resets included), random actions or ``policy(env)``."""
+    """Env steps per CPU second of this process over ``steps`` steps (resets included),
+    random actions or ``policy(env)``: CPU time, so that other jobs on a shared machine
+    slow the numbers less (the ratio to CartPole is the figure to compare)."""
     env = gym.make(env_id)
     obs, _ = env.reset(seed=0)
     env.action_space.seed(0)
     act = _as_callable(policy(env)) if policy else None
     actions = None if act else [env.action_space.sample() for _ in range(steps)]
-    start = time.perf_counter()
+    start = time.process_time()
     for i in range(steps):
         obs, _, terminated, truncated, _ = env.step(act(obs) if act else actions[i])
         if terminated or truncated:
             obs, _ = env.reset()
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     env.close()
     return steps / elapsed
 
@@ -65,7 +67,7 @@ def _as_callable(policy) -> Callable:
 
 
 def subproc_steps_per_second(env_id: str, steps: int, n_envs: int = 2) -> float:
-    """Env steps/s (all processes) of random actions in an SB3 SubprocVecEnv."""
+    """Env steps per wall second (all processes) of random actions in an SB3 SubprocVecEnv."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 

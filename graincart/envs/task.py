@@ -311,6 +311,12 @@ def named_trajectory(name: str, scale: float = 1.0) -> Trajectory:
     )
 
 
+def _clip_unit(obs: np.ndarray) -> np.ndarray:
+    """``obs`` clipped to [-1, 1] in place (the ufuncs, without ``ndarray.clip``'s Python
+    wrapper: 2 us a step)."""
+    return np.maximum(np.minimum(obs, 1.0, out=obs), -1.0, out=obs)
+
+
 def _to_frame(x: float, y: float, theta: float) -> tuple[float, float]:
     """World vector (x, y) in a frame rotated by ``theta``."""
     c, s = math.cos(theta), math.sin(theta)
@@ -522,7 +528,7 @@ class FormationTask:
         values += self._grain()
         values += self.action
         obs = np.array(values, dtype=np.float32)
-        return obs.clip(-1.0, 1.0, out=obs)
+        return _clip_unit(obs)
 
     def combine_observation(self, speed_range: tuple[float, float]) -> np.ndarray:
         """The combine's observation (table in ``GrainCartParallelEnv``), clipped to [-1, 1]."""
@@ -557,7 +563,7 @@ class FormationTask:
         self._preview(th, values)
         values += self._grain()
         obs = np.array(values, dtype=np.float32)
-        return obs.clip(-1.0, 1.0, out=obs)
+        return _clip_unit(obs)
 
     def reward_terms(self) -> dict[str, float]:
         """The tractor's reward terms this step, each in [0, 1]:

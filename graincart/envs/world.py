@@ -1094,7 +1094,7 @@ class World:
 
     def _auger_paused(self, unit: _Combine) -> bool:
         """Whether a combine's track time lies in an ``auger_off`` interval."""
-        return any(t0 <= unit.tau <= t1 for t0, t1 in self.auger_off)
+        return bool(self.auger_off) and any(t0 <= unit.tau <= t1 for t0, t1 in self.auger_off)
 
     def _discharging(self, unit: _Combine) -> bool:
         """Whether a combine's auger runs now (``on`` and not paused, or ``auto`` flowing)."""
