@@ -447,14 +447,15 @@ class FormationTask:
         m["steer_violations"] += self.steer_violation
         m["hitch_violations"] += self.hitch_violation
         m["cart_error_sq"] += err * err
-        for key, value in (
-            ("distance_max", s.spout_to_cart_m),
-            ("max_abs_hitch_rad", abs(s.hitch_rad)),
-            ("max_abs_steer_rad", abs(s.steer_rad)),
-            ("cart_error_max", err),
-        ):
-            if value > m[key]:
-                m[key] = value
+        # running extremes (comparisons: the builtins max and min cost more)
+        if s.spout_to_cart_m > m["distance_max"]:
+            m["distance_max"] = s.spout_to_cart_m
+        if abs(s.hitch_rad) > m["max_abs_hitch_rad"]:
+            m["max_abs_hitch_rad"] = abs(s.hitch_rad)
+        if abs(s.steer_rad) > m["max_abs_steer_rad"]:
+            m["max_abs_steer_rad"] = abs(s.steer_rad)
+        if err > m["cart_error_max"]:
+            m["cart_error_max"] = err
         if s.min_clearance_m < m["min_clearance_m"]:
             m["min_clearance_m"] = s.min_clearance_m
 
