@@ -53,7 +53,6 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from operator import itemgetter
 
 import numpy as np
 import pymunk
@@ -350,21 +349,22 @@ class _Clearance:
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
             tx, ty = cc * dx + sc * dy, cc * dy - sc * dx  # its origin in the combine frame
-            back = (cr, -sr, -(c * dx + s * dy), s * dx - c * dy)  # combine origin in its frame
             mx = cr * box[0] - sr * box[1] + tx
             my = sr * box[0] + cr * box[1] + ty
             for f_corners, f_box in self._fixed:
                 ex = abs(mx - f_box[0]) - f_box[2]
                 ey = abs(my - f_box[1]) - f_box[3]
                 bound = math.hypot(ex if ex > 0.0 else 0.0, ey if ey > 0.0 else 0.0) - radius
-                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, back, box))
-        pairs.sort(key=itemgetter(0))
+                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box))
+        # Nearest first; the minimum does not depend on the order among equal bounds.
+        pairs.sort()
         best = math.inf
-        for bound, corners, cr, sr, tx, ty, f_box, f_corners, back, box in pairs:
+        for bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box in pairs:
             if bound >= best:
                 break
             best = _gap(corners, cr, sr, tx, ty, f_box, best)
-            best = _gap(f_corners, *back, box, best)
+            # the combine's corners in the moving body's frame
+            best = _gap(f_corners, cr, -sr, -(c * dx + s * dy), s * dx - c * dy, box, best)
         return best
 
 
