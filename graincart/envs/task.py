@@ -311,10 +311,17 @@ def named_trajectory(name: str, scale: float = 1.0) -> Trajectory:
     )
 
 
+@functools.cache
+def _unit_bounds(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """float32 arrays of n times -1 and of n times 1."""
+    return np.full(n, -1.0, np.float32), np.full(n, 1.0, np.float32)
+
+
 def _clip_unit(obs: np.ndarray) -> np.ndarray:
-    """``obs`` clipped to [-1, 1] in place (the ufuncs, without ``ndarray.clip``'s Python
-    wrapper: 2 us a step)."""
-    return np.maximum(np.minimum(obs, 1.0, out=obs), -1.0, out=obs)
+    """``obs`` (float32) clipped to [-1, 1] in place: the ufuncs with bounds of its own
+    shape and dtype (``np.clip`` with float bounds takes 2 us more)."""
+    lower, upper = _unit_bounds(obs.size)
+    return np.maximum(np.minimum(obs, upper, out=obs), lower, out=obs)
 
 
 def _to_frame(x: float, y: float, theta: float) -> tuple[float, float]:
