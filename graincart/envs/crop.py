@@ -110,20 +110,17 @@ class CropGrid:
         """(ny, nx) bool: the cells still standing."""
         return self._standing.reshape(self.shape)
 
-    def _cells(self, xy: np.ndarray) -> np.ndarray:
-        """Flat indices of the cells under the points ``xy`` (2, k) [m]; -1 off the grid."""
+    def free_points(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
+        off holes."""
+        xy = np.asarray(points, float).T
         ix, iy = np.floor((xy - self._origin) / self.cell_m).astype(np.int64)
         ny, nx = self.shape
         # as unsigned, a negative index is huge: one comparison per axis
         on = (ix.view(np.uint64) < nx) & (iy.view(np.uint64) < ny)
-        return np.where(on, iy * nx + ix, -1)
-
-    def free_points(self, points: np.ndarray) -> np.ndarray:
-        """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
-        off holes."""
-        cells = self._cells(np.asarray(points, float).T)
-        on = cells >= 0
-        return on & self._free[np.where(on, cells, 0)]
+        cells = iy * nx + ix
+        cells[~on] = 0
+        return on & self._free[cells]
 
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:
         """Cut the cells under a cutter bar ``front`` metres ahead of a combine pose, ``2 *
