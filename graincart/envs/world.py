@@ -53,7 +53,6 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from operator import itemgetter
 
 import numpy as np
 import pymunk
@@ -218,7 +217,8 @@ class TrackTable:
             dt = tau - self.t_start - self._last * self.h
             j = self._last
             return self.x[j] + self._vx * dt, self.y[j] + self._vy * dt, self.theta[j]
-        i = max(i, 0)
+        if i < 0:
+            i = 0
         f = u - i
         x, y, th = self.x, self.y, self.theta
         return (
@@ -301,23 +301,21 @@ def _box(corners: np.ndarray) -> tuple[float, float, float, float]:
     return (*((lo + hi) / 2.0).tolist(), *((hi - lo) / 2.0).tolist())
 
 
-def _gap(points, c, s, tx, ty, boxes, best: float) -> float:
+def _gap(points, c, s, tx, ty, box, best: float) -> float:
     """Smallest of ``best`` and the signed distances from ``points`` (rotated by (c, s),
-    shifted by (tx, ty)) to ``boxes`` (see :func:`_box`) [m]."""
+    shifted by (tx, ty)) to ``box`` (see :func:`_box`) [m]."""
+    cx, cy, hx, hy = box
     for px, py in points:
-        qx = c * px - s * py + tx
-        qy = s * px + c * py + ty
-        for cx, cy, hx, hy in boxes:
-            ex = abs(qx - cx) - hx
-            ey = abs(qy - cy) - hy
-            if ex > 0.0:
-                d = math.hypot(ex, ey) if ey > 0.0 else ex
-            elif ey > 0.0:
-                d = ey
-            else:
-                d = ex if ex > ey else ey
-            if d < best:
-                best = d
+        ex = abs(c * px - s * py + tx - cx) - hx
+        ey = abs(s * px + c * py + ty - cy) - hy
+        if ex > 0.0:
+            d = math.hypot(ex, ey) if ey > 0.0 else ex
+        elif ey > 0.0:
+            d = ey
+        else:
+            d = ex if ex > ey else ey
+        if d < best:
+            best = d
     return best
 
 
@@ -351,21 +349,22 @@ class _Clearance:
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
             tx, ty = cc * dx + sc * dy, cc * dy - sc * dx  # its origin in the combine frame
-            back = (cr, -sr, -(c * dx + s * dy), s * dx - c * dy)  # combine origin in its frame
             mx = cr * box[0] - sr * box[1] + tx
             my = sr * box[0] + cr * box[1] + ty
             for f_corners, f_box in self._fixed:
                 ex = abs(mx - f_box[0]) - f_box[2]
                 ey = abs(my - f_box[1]) - f_box[3]
-                bound = math.hypot(max(ex, 0.0), max(ey, 0.0)) - radius
-                pairs.append((bound, corners, (cr, sr, tx, ty), f_box, f_corners, back, box))
-        pairs.sort(key=itemgetter(0))
+                bound = math.hypot(ex if ex > 0.0 else 0.0, ey if ey > 0.0 else 0.0) - radius
+                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box))
+        # Nearest first; the minimum does not depend on the order among equal bounds.
+        pairs.sort()
         best = math.inf
-        for bound, corners, there, f_box, f_corners, back, box in pairs:
+        for bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box in pairs:
             if bound >= best:
                 break
-            best = _gap(corners, *there, (f_box,), best)
-            best = _gap(f_corners, *back, (box,), best)
+            best = _gap(corners, cr, sr, tx, ty, f_box, best)
+            # the combine's corners in the moving body's frame
+            best = _gap(f_corners, cr, -sr, -(c * dx + s * dy), s * dx - c * dy, box, best)
         return best
 
 
@@ -629,6 +628,7 @@ class World:
         self._car = vehicles.tractor_model == "car"
         tr, cart = vehicles.tractor, vehicles.cart
         self._cg = TRACTOR_CG_FRACTION * tr.wheelbase
+        self._front_arm = tr.wheelbase - self._cg
         self._turn_limit = tr.max_steer if self._car else tr.max_yaw_rate
         self._dv_max = tr.max_accel * self.h
         self._bcx = cart.bin_center_x
@@ -912,8 +912,12 @@ class World:
 
     def _substeps(self) -> None:
         """The control period's physics substeps, for every combine and tractor-cart."""
-        h, field, step = self.h, self.crop is not None, self._space.step
+        h, field = self.h, self.crop is not None
+        # Space.step without its wrapper: the world adds and removes nothing during a step
+        # and registers no post-step callbacks (what the wrapper handles around this call).
+        step, space = _lib.cpSpaceStep, self._space._space
         combines, carts, grain = self.combines, self.carts, self._grain
+        place, drive, trucks = self._place_combine, self._drive, self.trucks
         cap = self.vehicles.combine.tank_capacity_kg
         if field:
             before = [u.pose for u in combines]
@@ -930,10 +934,10 @@ class World:
                     if unit.held or ended:
                         dtau = 0.0
                 unit.dtau = dtau
-                unit.distance, unit.next_pose = self._place_combine(unit, dtau)
+                unit.distance, unit.next_pose = place(unit, dtau)
             for unit in carts:
-                self._drive(unit, *unit.command)
-            step(h)
+                drive(unit, *unit.command)
+            step(space, h)
             for unit in combines:
                 unit.pose = unit.next_pose
                 unit.tau += unit.dtau
@@ -942,7 +946,7 @@ class World:
             self.time_s += h
             for unit in combines:
                 grain(unit, 0.0 if field else unit.distance, unit.dtau)
-            if self.trucks:
+            if trucks:
                 self._dump()
         for unit, tr in zip(carts, start, strict=True):
             unit.distance_m += math.hypot(unit.tr[0] - tr[0], unit.tr[1] - tr[1])
@@ -1036,7 +1040,7 @@ class World:
         vx += jx * c * inv_m
         vy += jx * s * inv_m
         if self._car:
-            fx, fy = (tr.wheelbase - cg) * c, (tr.wheelbase - cg) * s
+            fx, fy = self._front_arm * c, self._front_arm * s
             nx, ny = -math.sin(th + turn), math.cos(th + turn)
             for _ in range(FRICTION_PASSES):
                 vx, vy, w = _cancel(vx, vy, w, rx, ry, -s, c, inv_m, inv_i, j_rear)
@@ -1100,7 +1104,7 @@ class World:
 
     def _auger_paused(self, unit: _Combine) -> bool:
         """Whether a combine's track time lies in an ``auger_off`` interval."""
-        return any(t0 <= unit.tau <= t1 for t0, t1 in self.auger_off)
+        return bool(self.auger_off) and any(t0 <= unit.tau <= t1 for t0, t1 in self.auger_off)
 
     def _discharging(self, unit: _Combine) -> bool:
         """Whether a combine's auger runs now (``on`` and not paused, or ``auto`` flowing)."""
@@ -1139,24 +1143,22 @@ class World:
         """Whether truck ``k`` stands at its point (not away being swapped)."""
         return self.truck_back_s[k] <= self.time_s
 
-    def _wheels(self, unit: _Cart) -> np.ndarray:
-        """World positions of a tractor's and its cart's wheels (4 + 2 points) [m]."""
+    def _wheels(self, unit: _Cart) -> list[tuple[float, float]]:
+        """World positions (x, y) of a tractor's and its cart's wheels (4 + 2 points) [m]."""
         v = self.vehicles
         half_t, half_k = 0.5 * v.tractor.track, 0.5 * (v.cart.body_width - TYRE_WIDTH_M)
         xt, yt, tt = unit.tr[:3]
         xk, yk, tk = unit.ka[:3]
         ct, st, ck, sk = math.cos(tt), math.sin(tt), math.cos(tk), math.sin(tk)
         wb = v.tractor.wheelbase
-        return np.array(
-            [
-                (xt - st * half_t, yt + ct * half_t),
-                (xt + st * half_t, yt - ct * half_t),
-                (xt + wb * ct - st * half_t, yt + wb * st + ct * half_t),
-                (xt + wb * ct + st * half_t, yt + wb * st - ct * half_t),
-                (xk - sk * half_k, yk + ck * half_k),
-                (xk + sk * half_k, yk - ck * half_k),
-            ]
-        )
+        return [
+            (xt - st * half_t, yt + ct * half_t),
+            (xt + st * half_t, yt - ct * half_t),
+            (xt + wb * ct - st * half_t, yt + wb * st + ct * half_t),
+            (xt + wb * ct + st * half_t, yt + wb * st - ct * half_t),
+            (xk - sk * half_k, yk + ck * half_k),
+            (xk + sk * half_k, yk - ck * half_k),
+        ]
 
     def _field(self, before, wheels) -> None:
         """After a control period on a crop grid: the headers cut their cells into the
@@ -1192,18 +1194,21 @@ class World:
         gaps = []
         open_by_unit = self._contacts.open_by_unit
         far = len(self.combines) * len(self.carts) > 1  # the single pair is always measured
+        clearance = self._clearance
         for unit in self.combines:
-            row = []
+            pose, row = unit.pose, []
             for j, target in enumerate(self.carts):
-                d = math.hypot(unit.pose[0] - target.tr[0], unit.pose[1] - target.tr[1])
-                if far and d > FAR_PAIR_M:
-                    row.append(d - FAR_PAIR_M / 2.0)  # a lower bound on the gap
-                    continue
-                gap = self._clearance(unit.pose, target.tr[:3], target.ka[:3])
+                tr = target.tr
+                if far:
+                    d = math.hypot(pose[0] - tr[0], pose[1] - tr[1])
+                    if d > FAR_PAIR_M:
+                        row.append(d - FAR_PAIR_M / 2.0)  # a lower bound on the gap
+                        continue
+                gap = clearance(pose, tr[:3], target.ka[:3])
                 row.append(min(gap, 0.0) if open_by_unit[j] > 0 else gap)
             gaps.append(row)
         self.gaps = gaps
-        self.min_clearance_m = min(min(row) for row in gaps)
+        self.min_clearance_m = min(map(min, gaps))
         if self._contacts.open > 0:
             self.min_clearance_m = min(self.min_clearance_m, 0.0)
         fix = [x for u in self.combines for x in u.pose[:2]]
@@ -1247,41 +1252,44 @@ class World:
         bx, by = xk + self._bcx * math.cos(tk), yk + self._bcx * math.sin(tk)
         n = len(self.combines)
         gnss = self._gnss
-        return WorldState(
-            time_s=self.time_s,
-            tau=unit.tau,
-            speed_scale=unit.speed_scale,
-            combine_x=xc,
-            combine_y=yc,
-            combine_theta=tc,
-            combine_speed=math.hypot(vcx, vcy),
-            combine_yaw_rate=wc,
-            tractor_x=xt,
-            tractor_y=yt,
-            tractor_theta=tt,
-            tractor_v=v_fwd,
-            tractor_omega=wt,
-            steer_rad=steer,
-            cart_x=xk,
-            cart_y=yk,
-            cart_theta=tk,
-            hitch_rad=wrap_angle(tt - tk),
-            spout_x=sx,
-            spout_y=sy,
-            bin_x=bx,
-            bin_y=by,
-            spout_to_cart_m=math.hypot(sx - bx, sy - by),
-            spout_inside=self._spout_over(sx, sy, target),
-            unloading=self._discharging(unit),
-            harvested_kg=unit.harvested_kg,
-            tank_kg=unit.tank_kg,
-            cart_kg=target.cart_kg,
-            transferred_kg=unit.transferred_kg,
-            spilled_kg=unit.spilled_kg,
-            collisions=self._contacts.begins,
-            min_clearance_m=self.gaps[combine][cart],
-            track_done=unit.tau >= unit.track.t_end - 1e-9,
-            gnss=(*gnss[2 * combine : 2 * combine + 2], *gnss[2 * (n + cart) : 2 * (n + cart) + 2]),
+        return WorldState(  # positional (keywords cost 3 us)
+            self.time_s,  # time_s
+            unit.tau,  # tau
+            unit.speed_scale,  # speed_scale
+            xc,  # combine_x
+            yc,  # combine_y
+            tc,  # combine_theta
+            math.hypot(vcx, vcy),  # combine_speed
+            wc,  # combine_yaw_rate
+            xt,  # tractor_x
+            yt,  # tractor_y
+            tt,  # tractor_theta
+            v_fwd,  # tractor_v
+            wt,  # tractor_omega
+            steer,  # steer_rad
+            xk,  # cart_x
+            yk,  # cart_y
+            tk,  # cart_theta
+            wrap_angle(tt - tk),  # hitch_rad
+            sx,  # spout_x
+            sy,  # spout_y
+            bx,  # bin_x
+            by,  # bin_y
+            math.hypot(sx - bx, sy - by),  # spout_to_cart_m
+            self._spout_over(sx, sy, target),  # spout_inside
+            self._discharging(unit),  # unloading
+            unit.harvested_kg,  # harvested_kg
+            unit.tank_kg,  # tank_kg
+            target.cart_kg,  # cart_kg
+            unit.transferred_kg,  # transferred_kg
+            unit.spilled_kg,  # spilled_kg
+            self._contacts.begins,  # collisions
+            self.gaps[combine][cart],  # min_clearance_m
+            unit.tau >= unit.track.t_end - 1e-9,  # track_done
+            (
+                *gnss[2 * combine : 2 * combine + 2],
+                *gnss[2 * (n + cart) : 2 * (n + cart) + 2],
+            ),  # gnss
         )
 
     def _spout_over(self, sx: float, sy: float, target: _Cart) -> bool:
