@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
@@ -723,17 +724,15 @@ class FleetController:
         if times.size == 0:
             return np.zeros(0)
         poses = self._track_poses(i, times)
-        ok = self._slot_clear(poses)
         nb, ns = math.ceil(back / 2.0), max(1, math.ceil(seconds / 2.0))
-        starts = []
-        for k in range(nb, len(times) - ns + 1):
-            if times[k] > tau1:
-                break
-            span = slice(k - nb, k + ns)
-            heading = poses[span, 2]
-            if ok[span].all() and np.abs(heading - poses[k, 2]).max() < cfg.turn_rad:
-                starts.append(times[k])
-        return np.array(starts)
+        if len(times) < nb + ns:
+            return np.zeros(0)
+        ok = sliding_window_view(self._slot_clear(poses), nb + ns).all(axis=1)
+        heading = sliding_window_view(poses[:, 2], nb + ns)  # window k - nb .. k + ns - 1
+        h = poses[nb : len(times) - ns + 1, 2]
+        swing = np.maximum(heading.max(axis=1) - h, h - heading.min(axis=1))  # max |h_i - h_k|
+        k_times = times[nb : len(times) - ns + 1]
+        return k_times[ok & (swing < cfg.turn_rad) & (k_times <= tau1)]
 
     def _window_clear(self, i: int, tau: float, seconds: float, lead_m=None) -> bool:
         """Whether a cart can ride in the slot of combine i from ``lead_m`` (default
