@@ -47,6 +47,7 @@ are fixed to continue the previous deviation (value and ``continuity`` derivativ
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import sys
@@ -192,32 +193,48 @@ def formation_terms(
     return _terms(chain, samples, vehicles, min_progress, slots)
 
 
-def _hitch_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> dict:
-    """dev^2 and the jets for ``coeffs`` up to the hitch point: cart (order 3), hitch
-    (order 2, the tractor axle of a kingpin), the unit tangents of combine ``e_c`` and cart
-    ``e_t``. The hitch point does not depend on the mount."""
+def _cart_jets(coeffs, samples: WindowSamples, offset) -> dict:
+    """The part of the chain that is affine in ``coeffs``: the deviation ``dev`` (values,
+    [m]), ``dev_sq`` and the cart jet (order 3), with ``e_c`` the combine's unit tangent."""
     n1 = len(coeffs) // 2
     dx, dy = offset
     qx = J.polynomial(coeffs[:n1], samples.tau, samples.length, n=3)
     qy = J.polynomial(coeffs[n1:], samples.tau, samples.length, n=3)
-    dev_sq = qx[0] ** 2 + qy[0] ** 2
+    dev = (qx[0], qy[0])
     qx[0] = qx[0] + dx
     qy[0] = qy[0] + dy
     cart, e_c = F.cart_from_leader(samples.combine, qx, qy)  # order 3
-    hitch, e_t = F.kingpin_tractor(cart, vehicles.cart.hitch_length)  # order 2
-    return {"dev_sq": dev_sq, "cart": cart, "e_c": e_c, "hitch": hitch, "e_t": e_t}
+    return {"dev": dev, "dev_sq": dev[0] ** 2 + dev[1] ** 2, "cart": cart, "e_c": e_c}
+
+
+def _with_hitch(chain: dict, vehicles: VehicleSet) -> dict:
+    """``chain`` and the hitch point (order 2, the tractor axle of a kingpin) with the
+    cart's unit tangent ``e_t``: the hitch point does not depend on the mount."""
+    hitch, e_t = F.kingpin_tractor(chain["cart"], vehicles.cart.hitch_length)  # order 2
+    return {**chain, "hitch": hitch, "e_t": e_t}
+
+
+def _hitch_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset) -> dict:
+    """dev^2 and the jets for ``coeffs`` up to the hitch point: cart (order 3), hitch
+    (order 2), the unit tangents of combine ``e_c`` and cart ``e_t``."""
+    return _with_hitch(_cart_jets(coeffs, samples, offset), vehicles)
 
 
 def _formation_jets(coeffs, samples: WindowSamples, vehicles: VehicleSet, offset, theta=None):
     """:func:`_hitch_jets` and the tractor: its jet (order 2), unit tangent ``e_p``
     (order 1) and ``theta``, the off-axle headings (None for a kingpin)."""
     chain = _hitch_jets(coeffs, samples, vehicles, offset)
+    if vehicles.mount == "off_axle" and theta is None:
+        theta = F.off_axle_headings(chain["hitch"], _sample_step(samples), vehicles.hitch_offset)
+    return _with_tractor(chain, vehicles, theta)
+
+
+def _with_tractor(chain: dict, vehicles: VehicleSet, theta) -> dict:
+    """``chain`` and the tractor jet (order 2), its unit tangent ``e_p`` and the off-axle
+    headings ``theta`` (None for a kingpin)."""
     tractor = chain["hitch"]
     if vehicles.mount == "off_axle":
-        b = vehicles.hitch_offset
-        if theta is None:
-            theta = F.off_axle_headings(tractor, _sample_step(samples), b)
-        tractor = F.off_axle_tractor(tractor, theta, b)  # order 2
+        tractor = F.off_axle_tractor(tractor, theta, vehicles.hitch_offset)  # order 2
     return {**chain, "tractor": tractor, "e_p": J.unit_tangent(tractor), "theta": theta}
 
 
@@ -315,13 +332,30 @@ def _poses(chain: dict, samples: WindowSamples) -> Poses:
     )
 
 
-def _world_circles(points, headings, circles):
-    """(N, M, 2) centres and (M,) radii of body-frame ``circles`` on poses."""
-    off = np.array([[c.x, c.y] for c in circles])
+def _world_circles(points, headings, off):
+    """(N, M, 2) centres of body-frame circle centres ``off`` (M, 2) on poses."""
     ch, sh = np.cos(headings)[:, None], np.sin(headings)[:, None]
     x = points[:, None, 0] + off[None, :, 0] * ch - off[None, :, 1] * sh
     y = points[:, None, 1] + off[None, :, 0] * sh + off[None, :, 1] * ch
-    return np.stack([x, y], axis=-1), np.array([c.r for c in circles])
+    return np.stack([x, y], axis=-1)
+
+
+@functools.lru_cache(maxsize=16)
+def _circle_table(vehicles: VehicleSet):
+    """The circle pairs of ``vehicles`` [(mover name, mover circle, combine circle)], each
+    group's body-frame centres (M, 2) and radii (M,) (tractor, cart, combine), and the
+    pairs as rows (mover: 0 tractor, 1 cart; ox, oy, cx, cy; r_i + r_j) [m]."""
+    movers, combine = _circle_groups(vehicles)
+    groups = {"tractor": [c for n, c in movers if n == "tractor"]}
+    groups["cart"] = [c for n, c in movers if n == "cart"]
+    groups["combine"] = combine
+    arrays = {
+        name: (np.array([[c.x, c.y] for c in group]), np.array([c.r for c in group]))
+        for name, group in groups.items()
+    }
+    pairs = [(name, a, b) for name in ("tractor", "cart") for a in groups[name] for b in combine]
+    rows = [(0.0 if n == "tractor" else 1.0, a.x, a.y, b.x, b.y, a.r + b.r) for n, a, b in pairs]
+    return pairs, arrays, np.array(rows)
 
 
 def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[np.ndarray, list]:
@@ -330,32 +364,29 @@ def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[
     Negative (with margin 0) means the circles overlap: a collision. Also returns the pair list
     [(mover name, mover circle, combine circle)].
     """
-    movers, combine = _circle_groups(vehicles)
-    cc, cr = _world_circles(poses.combine, poses.combine_heading, combine)
-    gaps, pairs = [], []
+    pairs, arrays, _ = _circle_table(vehicles)
+    off, cr = arrays["combine"]
+    cc = _world_circles(poses.combine, poses.combine_heading, off)
+    gaps = []
     for name, group in (("tractor", poses.tractor), ("cart", poses.cart)):
         heading = poses.tractor_heading if name == "tractor" else poses.cart_heading
-        mine = [c for n, c in movers if n == name]
-        mc, mr = _world_circles(group, heading, mine)
+        off, mr = arrays[name]
+        mc = _world_circles(group, heading, off)
         dx = mc[:, :, None, 0] - cc[:, None, :, 0]
         dy = mc[:, :, None, 1] - cc[:, None, :, 1]
         gap = np.sqrt(dx * dx + dy * dy) - (mr[:, None] + cr[None, :] + margin)
         gaps.append(gap.reshape(len(group), -1))
-        pairs += [(name, a, b) for a in mine for b in combine]
-    return np.concatenate(gaps, axis=1), pairs
+    return np.concatenate(gaps, axis=1), list(pairs)
 
 
-def slots_from_gaps(gaps: np.ndarray, pairs: list, k: int, margin: float) -> dict:
-    """Slot arrays (N, k) holding the ``k`` smallest-gap circle pairs at each sample."""
+def slots_from_gaps(gaps: np.ndarray, vehicles: VehicleSet, k: int, margin: float) -> dict:
+    """Slot arrays (N, k) holding the ``k`` smallest-gap circle pairs of ``vehicles`` (the
+    columns of :func:`pair_gaps`) at each sample; ``d`` = r_i + r_j + ``margin``."""
     pick = np.argsort(gaps, axis=1, kind="stable")[:, :k]
-    table = np.array(
-        [
-            (0.0 if n == "tractor" else 1.0, a.x, a.y, b.x, b.y, a.r + b.r + margin)
-            for n, a, b in pairs
-        ]
-    )
-    sel = table[pick]
-    return {key: sel[..., i] for i, key in enumerate(SLOT_KEYS)}
+    sel = _circle_table(vehicles)[2][pick]
+    out = {key: sel[..., i] for i, key in enumerate(SLOT_KEYS)}
+    out["d"] = out["d"] + margin
+    return out
 
 
 SLOT_KEYS = ("mover", "ox", "oy", "cx", "cy", "d")
@@ -390,6 +421,7 @@ class _Problem:
     subset: np.ndarray | None = None  # off-axle: indices of ``samples`` in ``window``
     theta0: np.ndarray | None = None  # off-axle: the headings at x0, every sample [rad]
     theta_gradient: np.ndarray | None = None  # CasADi, off-axle: d theta0 / d x0 (by solve)
+    affine: np.ndarray | None = None  # CasADi: ``_affine_columns`` of every sample (window)
 
 
 def _split(x_free, fixed, n_coeffs):
@@ -453,12 +485,11 @@ class CasadiSolver:
         k, nc = cfg.collision_slots, cfg.n_coeffs
         nfree = 2 * (nc - n_fixed)
         x = ca.SX.sym("x", nfree + 1)
-        fixed = ca.SX.sym("fixed", 2, max(n_fixed, 1))
-        length = ca.SX.sym("L")
-        samples, params = _symbolic_samples(ca, n, length)
+        affine = ca.SX.sym("affine", n, _affine_width(nfree))
         slot = ca.SX.sym("slots", n, len(SLOT_KEYS) * k)
         slots = {key: slot[:, i * k : (i + 1) * k] for i, key in enumerate(SLOT_KEYS)}
-        coeffs = _split(x, fixed[:, :n_fixed] if n_fixed else np.zeros((2, 0)), nc)
+        chain, combine = _affine_chain(affine, x[:nfree])
+        params = [affine]
         theta = None
         if v.mount == "off_axle":  # the headings' first-order model at x_at
             theta_at = ca.SX.sym("theta_at", n)
@@ -466,10 +497,11 @@ class CasadiSolver:
             x_at = ca.SX.sym("x_at", nfree)
             theta = theta_at + ca.mtimes(gradient, x[:nfree] - x_at)
             params += [theta_at, gradient, x_at]
-        terms = formation_terms(coeffs, samples, v, self.offset, cfg.min_progress, slots, theta)
+        chain = _with_tractor(_with_hitch(chain, v), v, theta)
+        terms = _terms(chain, combine, v, cfg.min_progress, slots)
         z = x[-1]
         g = ca.vertcat(terms["dev_sq"] - z, _stack_terms(terms, lambda p: ca.vertcat(*p)))
-        params += [fixed, length, slot]
+        params += [slot]
         opts = {
             "qpsol": "qpoases",
             "qpsol_options": {"printLevel": "none", "error_on_fail": False},
@@ -483,16 +515,19 @@ class CasadiSolver:
             "error_on_fail": False,
         }
         nlp = {"x": x, "p": ca.vertcat(*[ca.vec(q) for q in params]), "f": z, "g": g}
-        solver = ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts)
+        symbols = {"affine": affine, "slot": slot}
+        if v.mount == "off_axle":
+            symbols["theta"] = (theta_at, gradient, x_at)
+        jac, hess = _structured_derivatives(ca, nlp, symbols, v, cfg, n, nfree)
         if cfg.codegen and n <= (cfg.sample_slots or 0):  # not the every-sample fallback
             from graincart.planners.codegen import compiled
 
-            hess = compiled(solver.get_function("nlp_hess_l"))
-            jac = hess and compiled(solver.get_function("nlp_jac_fg"))
-            if jac is not None:
-                opts = {**opts, "hess_lag": hess, "jac_fg": jac}
-                solver = ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts)
-        return solver
+            hess_c = compiled(hess)
+            jac_c = hess_c and compiled(jac)
+            if jac_c is not None:
+                jac, hess = jac_c, hess_c
+        opts = {**opts, "hess_lag": hess, "jac_fg": jac}
+        return ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts)
 
     def heading_gradient(self, window: WindowSamples, fixed, x_free, theta) -> np.ndarray:
         """G = d theta / d x_free (N, len(x_free)) of the off-axle headings ``theta`` (N,)
@@ -536,15 +571,18 @@ class CasadiSolver:
                 self._solvers[n_fixed, size] = self._build(n_fixed, size)
         solver = self.last = self._solvers[n_fixed, size]
         pad = np.minimum(np.arange(size), n - 1)  # unused slots repeat the last sample
-        params = [prob.samples.tau[pad], _jet_columns(prob.samples)[pad].ravel(order="F")]
+        affine = prob.affine
+        if affine is None:
+            affine = _affine_columns(prob.samples, prob.fixed, self.config.n_coeffs, self.offset)
+        rows = pad if prob.subset is None else prob.subset[pad]
+        params = [affine[rows].ravel(order="F")]
         if self.vehicles.mount == "off_axle":
             gradient = self.heading_gradient(prob.window, prob.fixed, prob.x0, prob.theta0)
             rows = prob.subset[pad]
             params += [prob.theta0[rows], gradient[rows].ravel(order="F"), prob.x0]
             prob.theta_gradient = gradient
-        fixed = prob.fixed if n_fixed else np.zeros((2, 1))
         slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
-        params += [fixed.ravel(order="F"), [prob.samples.length], slot.ravel(order="F")]
+        params.append(slot.ravel(order="F"))
         rows = 1 + len(_G_ORDER) + self.config.collision_slots
         ubg = np.tile(np.where(np.arange(size) < n, 0.0, np.inf), rows)
         z0 = self.vehicles.deviation_radius**2 if prob.z0 is None else prob.z0
@@ -573,6 +611,137 @@ def _symbolic_samples(ca, n: int, length) -> tuple[WindowSamples, list]:
 def _jet_columns(samples: WindowSamples) -> np.ndarray:
     """(n, 10) combine jet columns: x derivatives 0-4, then y."""
     return np.column_stack(samples.combine[0] + samples.combine[1])
+
+
+AFFINE_ROWS = 10  # the cart jet (x then y, orders 0-3) and the deviation (x, y)
+
+
+def _affine_width(nfree: int) -> int:
+    """Columns of :func:`_affine_columns` for ``nfree`` free coefficients."""
+    return AFFINE_ROWS * (nfree + 1) + 4
+
+
+def _affine_columns(samples: WindowSamples, fixed: np.ndarray, n_coeffs: int, offset):
+    """(N, :func:`_affine_width`) numeric data of the NLP at each sample: the cart jet and
+    the deviation are affine in the free coefficients x (:func:`_cart_jets`), each entry
+    as its gradient (nfree columns) then its value at x = 0; then the combine's position
+    and unit tangent (4 columns). Evaluated by :func:`_cart_jets` at x = 0 and at each
+    unit vector, so the NLP holds only the nonlinear rest of the chain."""
+    nfree = 2 * (n_coeffs - fixed.shape[1])
+    basis = np.vstack([np.zeros(nfree), np.eye(nfree)])[:, :, None]  # (nfree + 1, nfree, 1)
+    chain = _cart_jets(_split(basis.transpose(1, 0, 2), fixed, n_coeffs), samples, offset)
+    entries = [*chain["cart"][0], *chain["cart"][1], *chain["dev"]]
+    shape = (nfree + 1, len(samples.tau))
+    cols = []
+    for entry in entries:
+        at = np.broadcast_to(entry, shape)
+        cols += [(at[1:] - at[0]).T, at[0][:, None]]
+    e_c = chain["e_c"]
+    cols.append(np.column_stack([samples.combine[0][0], samples.combine[1][0]]))
+    cols.append(np.column_stack([e_c[0][0], e_c[1][0]]))
+    return np.hstack(cols)
+
+
+def _affine_chain(affine, x) -> tuple[dict, WindowSamples]:
+    """The chain of :func:`_cart_jets` for the free coefficients ``x`` from the
+    :func:`_affine_columns` ``affine`` (numpy, or CasADi symbols in the NLP), and the
+    combine as window samples (:func:`_chain_of`)."""
+    nfree = x.shape[0]
+    width = nfree + 1
+    entries = [
+        affine[:, i * width : i * width + nfree] @ x + affine[:, i * width + nfree]
+        for i in range(AFFINE_ROWS)
+    ]
+    rest = AFFINE_ROWS * width
+    return _chain_of(entries, [affine[:, rest + i] for i in range(4)])
+
+
+def _chain_of(entries, combine) -> tuple[dict, WindowSamples]:
+    """The chain of :func:`_cart_jets` from its ``AFFINE_ROWS`` entries (cart jet x then y,
+    orders 0-3, deviation x, y) and the combine's position and unit tangent (4), and the
+    combine as window samples: its position, with the unit tangent as first derivative (all
+    that the terms, poses and headings read of it)."""
+    dev = (entries[8], entries[9])
+    e_c = ([combine[2]], [combine[3]])
+    chain = {
+        "dev": dev,
+        "dev_sq": dev[0] ** 2 + dev[1] ** 2,
+        "cart": (list(entries[0:4]), list(entries[4:8])),
+        "e_c": e_c,
+    }
+    position = ([combine[0], combine[2]], [combine[1], combine[3]])
+    return chain, WindowSamples(None, None, None, position)
+
+
+def _structured_derivatives(ca, nlp, symbols, vehicles, config, n: int, nfree: int):
+    """The NLP's constraint Jacobian and Lagrangian Hessian (sqpmethod's ``jac_fg`` and
+    ``hess_lag``, signatures as its own ``nlp_jac_fg`` and ``nlp_hess_l``) for ``nlp`` of
+    ``n`` sample slots built from ``symbols`` (its parameters ``affine``, ``slot`` and,
+    off-axle, ``theta``: the heading model).
+
+    The constraints at sample i depend on the free coefficients x only through
+    u_i = M_i x + m_i (the cart jet, the deviation and, off-axle, the heading model; M_i, m_i
+    numeric, from the parameters), so the Hessian is sum_i M_i' H_u,i M_i with H_u,i the
+    small Hessian of one sample's rows in u, and the Jacobian J_u,i M_i: 35 % fewer SX
+    instructions than CasADi's own derivatives of the whole NLP.
+    """
+    k = config.collision_slots
+    off_axle = vehicles.mount == "off_axle"
+    nu = AFFINE_ROWS + off_axle
+    u, rest = ca.SX.sym("u", nu), ca.SX.sym("combine", 4)
+    slot_row = ca.SX.sym("slot", 1, len(SLOT_KEYS) * k)
+    chain, combine = _chain_of([u[i] for i in range(AFFINE_ROWS)], [rest[i] for i in range(4)])
+    chain = _with_tractor(_with_hitch(chain, vehicles), vehicles, u[-1] if off_axle else None)
+    slots = {key: slot_row[:, i * k : (i + 1) * k] for i, key in enumerate(SLOT_KEYS)}
+    terms = _terms(chain, combine, vehicles, config.min_progress, slots)
+    rows = ca.vertcat(chain["dev_sq"], _stack_terms(terms, lambda p: ca.vertcat(*p)))
+    lam_row = ca.SX.sym("lam", rows.shape[0])
+    inputs = [u, rest, slot_row]
+    one_g = ca.Function("rows", inputs, [rows])
+    one_j = ca.Function("rows_jac", inputs, [ca.jacobian(rows, u)])
+    one_h = ca.Function("rows_hess", [*inputs, lam_row], [ca.hessian(ca.dot(lam_row, rows), u)[0]])
+    x, p = nlp["x"], nlp["p"]
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].shape[0])
+    affine, slot = symbols["affine"], symbols["slot"]
+    width, base = nfree + 1, AFFINE_ROWS * (nfree + 1)
+    n_rows = rows.shape[0]
+    hess = ca.SX.zeros(nfree, nfree)
+    g_rows, j_rows = [None] * (n * n_rows), [None] * (n * n_rows)
+    for i in range(n):
+        m = ca.vertcat(*[affine[i, j * width : j * width + nfree] for j in range(AFFINE_ROWS)])
+        c = ca.vertcat(*[affine[i, j * width + nfree] for j in range(AFFINE_ROWS)])
+        if off_axle:
+            theta_at, gradient, x_at = symbols["theta"]
+            m = ca.vertcat(m, gradient[i, :])
+            c = ca.vertcat(c, theta_at[i] - ca.mtimes(gradient[i, :], x_at))
+        ui = ca.mtimes(m, x[:nfree]) + c
+        args = [ui, affine[i, base : base + 4].T, slot[i, :]]
+        gi, ji = one_g(*args), ca.mtimes(one_j(*args), m)
+        hess += ca.mtimes([m.T, one_h(*args, lam_g[i::n]), m])
+        for r in range(n_rows):
+            g_rows[r * n + i] = gi[r]
+            j_rows[r * n + i] = ca.horzcat(ji[r, :], -1 if r == 0 else 0)
+    g = ca.vertcat(*g_rows)
+    g[:n] -= x[-1]
+    grad_f = ca.SX.zeros(nfree + 1)
+    grad_f[-1] = 1.0
+    jac_g = ca.project(ca.vertcat(*j_rows), ca.jacobian_sparsity(nlp["g"], x))
+    jac = ca.Function(
+        "nlp_jac_fg",
+        [x, p],
+        [x[-1], ca.densify(grad_f), ca.densify(g), jac_g],
+        ["x", "p"],
+        ["f", "grad_f_x", "g", "jac_g_x"],
+    )
+    full = ca.SX(nfree + 1, nfree + 1)
+    full[:nfree, :nfree] = ca.densify(hess)
+    return jac, ca.Function(
+        "nlp_hess_l",
+        [x, p, lam_f, lam_g],
+        [full],
+        ["x", "p", "lam_f", "lam_g"],
+        ["hess_gamma_x_x"],
+    )
 
 
 class SlsqpSolver:
@@ -702,12 +871,29 @@ def warm_start(shifted, n_fixed: int, overlap: float, n_grid: int = 50) -> np.nd
 
 def _evaluate(coeffs, samples, vehicles, offset, cfg):
     """Terms of eq. 13 (no slots) and every circle pair's clearance (N, P) [m] at every
-    sample, for numeric ``coeffs``; the pair list; the off-axle tractor headings (None for
-    a kingpin)."""
-    chain = _formation_jets(coeffs, samples, vehicles, offset)
-    gaps, pairs = pair_gaps(_poses(chain, samples), vehicles)
+    sample, for numeric ``coeffs`` (the whole chain from the polynomials); the off-axle
+    tractor headings (None for a kingpin)."""
+    return _checks(_formation_jets(coeffs, samples, vehicles, offset), samples, vehicles, cfg)
+
+
+def _evaluate_affine(affine, x, samples, vehicles, cfg):
+    """:func:`_evaluate` for the free coefficients ``x`` from the window's
+    :func:`_affine_columns` (the same values, to rounding, at a fraction of the cost: the
+    screening rounds use it, the final check :func:`_evaluate`)."""
+    chain, combine = _affine_chain(affine, np.asarray(x, dtype=float))
+    chain = _with_hitch(chain, vehicles)
+    theta = None
+    if vehicles.mount == "off_axle":
+        b = vehicles.hitch_offset
+        theta = F.off_axle_headings(chain["hitch"], _sample_step(samples), b)
+    return _checks(_with_tractor(chain, vehicles, theta), combine, vehicles, cfg)
+
+
+def _checks(chain, samples, vehicles, cfg):
+    """``_evaluate``'s output from a chain of ``_formation_jets``."""
+    gaps, _ = pair_gaps(_poses(chain, samples), vehicles)
     terms = _terms(chain, samples, vehicles, cfg.min_progress, None)
-    return terms, gaps, pairs, chain["theta"]
+    return terms, gaps, chain["theta"]
 
 
 def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
@@ -1153,7 +1339,7 @@ def check_window(traj, coeffs, s0, s1, vehicles, offset, config) -> list[Violati
     ``CHECK_DENSITY`` times ``config.n_points`` samples: the independent check."""
     n = CHECK_DENSITY * (config.n_points - 1) + 1
     samples = WindowSamples.from_trajectory(traj, s0, s1, n)
-    terms, gaps, _, _ = _evaluate(np.asarray(coeffs), samples, vehicles, offset, config)
+    terms, gaps, _ = _evaluate(np.asarray(coeffs), samples, vehicles, offset, config)
     return _violations(terms, gaps, samples, vehicles, config, _time_of_sigma(traj, samples.sigma))
 
 
@@ -1230,9 +1416,8 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     outgrows the slots, or a failed solve on it, falls back to every sample.
     """
     nc = config.n_coeffs
-    terms, gaps, pairs, theta_x0 = _evaluate(
-        _split(x0, fixed, nc), samples, vehicles, offset, config
-    )
+    affine = _affine_columns(samples, fixed, nc, offset)
+    terms, gaps, theta_x0 = _evaluate_affine(affine, x0, samples, vehicles, config)
     theta = theta_x0
     worst = gaps  # smallest clearance of each pair over the iterates: picks the slots
     k = config.sample_slots if config.solver == "casadi" else None
@@ -1244,7 +1429,7 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     while True:
         rows = slice(None) if subset is None else subset
         slots = slots_from_gaps(
-            worst[rows], pairs, config.collision_slots, vehicles.clearance_margin
+            worst[rows], vehicles, config.collision_slots, vehicles.clearance_margin
         )
         part = samples if subset is None else _subsample(samples, subset)
         index = np.arange(len(samples.tau)) if subset is None else subset
@@ -1258,10 +1443,10 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
             window=samples,
             subset=index,
             theta0=theta,
+            affine=affine,
         )
         x, objective, status = solver.solve(prob)
-        coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
-        terms, gaps, _, theta = _evaluate(coeffs, samples, vehicles, offset, config)
+        terms, gaps, theta = _evaluate_affine(affine, x, samples, vehicles, config)
         worst = np.minimum(worst, gaps)
         if subset is not None:
             z, lam = objective, prob.lam_g
@@ -1288,6 +1473,8 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
         if not collided or pair_rounds >= rounds - 1:
             break
         pair_rounds += 1
+    coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
+    terms, gaps, theta = _evaluate(coeffs, samples, vehicles, offset, config)  # independent
     bad = _violations(terms, gaps, samples, vehicles, config, times)
     if status != "Solve_Succeeded":
         bad = [replace(v, solver_status=status) for v in bad]
