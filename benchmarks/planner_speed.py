@@ -71,7 +71,7 @@ def casadi_stats(solver: FM.CasadiSolver) -> dict:
 
 def built_nlps(solver: FM.CasadiSolver) -> dict:
     """The NLPs ``solver`` has built: {(fixed coefficients, sample slots): Function}."""
-    return solver._solvers
+    return {key: nlp.function for key, nlp in solver._solvers.items()}
 
 
 # --

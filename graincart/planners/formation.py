@@ -333,24 +333,23 @@ def _poses(chain: dict, samples: WindowSamples) -> Poses:
 
 
 def _world_circles(points, headings, off):
-    """(N, M, 2) centres of body-frame circle centres ``off`` (M, 2) on poses."""
-    ch, sh = np.cos(headings)[:, None], np.sin(headings)[:, None]
-    x = points[:, None, 0] + off[None, :, 0] * ch - off[None, :, 1] * sh
-    y = points[:, None, 1] + off[None, :, 0] * sh + off[None, :, 1] * ch
-    return np.stack([x, y], axis=-1)
+    """(N, M) centres, as complex x + iy, of body-frame circle centres ``off`` (M,) (complex)
+    on poses: ``points`` (N, 2) [m], ``headings`` (N,) [rad]."""
+    centre = points[:, 0] + 1j * points[:, 1]
+    return centre[:, None] + np.exp(1j * np.asarray(headings))[:, None] * off[None, :]
 
 
 @functools.lru_cache(maxsize=16)
 def _circle_table(vehicles: VehicleSet):
     """The circle pairs of ``vehicles`` [(mover name, mover circle, combine circle)], each
-    group's body-frame centres (M, 2) and radii (M,) (tractor, cart, combine), and the
-    pairs as rows (mover: 0 tractor, 1 cart; ox, oy, cx, cy; r_i + r_j) [m]."""
+    group's (tractor, cart, combine) body-frame centres (M,) as complex x + iy and radii
+    (M,), and the pairs as rows (mover: 0 tractor, 1 cart; ox, oy, cx, cy; r_i + r_j) [m]."""
     movers, combine = _circle_groups(vehicles)
     groups = {"tractor": [c for n, c in movers if n == "tractor"]}
     groups["cart"] = [c for n, c in movers if n == "cart"]
     groups["combine"] = combine
     arrays = {
-        name: (np.array([[c.x, c.y] for c in group]), np.array([c.r for c in group]))
+        name: (np.array([c.x + 1j * c.y for c in group]), np.array([c.r for c in group]))
         for name, group in groups.items()
     }
     pairs = [(name, a, b) for name in ("tractor", "cart") for a in groups[name] for b in combine]
@@ -368,13 +367,13 @@ def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[
     off, cr = arrays["combine"]
     cc = _world_circles(poses.combine, poses.combine_heading, off)
     gaps = []
-    for name, group in (("tractor", poses.tractor), ("cart", poses.cart)):
-        heading = poses.tractor_heading if name == "tractor" else poses.cart_heading
+    for group, heading, name in (
+        (poses.tractor, poses.tractor_heading, "tractor"),
+        (poses.cart, poses.cart_heading, "cart"),
+    ):
         off, mr = arrays[name]
         mc = _world_circles(group, heading, off)
-        dx = mc[:, :, None, 0] - cc[:, None, :, 0]
-        dy = mc[:, :, None, 1] - cc[:, None, :, 1]
-        gap = np.sqrt(dx * dx + dy * dy) - (mr[:, None] + cr[None, :] + margin)
+        gap = np.abs(mc[:, :, None] - cc[:, None, :]) - (mr[:, None] + cr[None, :] + margin)
         gaps.append(gap.reshape(len(group), -1))
     return np.concatenate(gaps, axis=1), list(pairs)
 
@@ -468,7 +467,7 @@ class CasadiSolver:
         self.vehicles, self.offset, self.config = vehicles, offset, config
         self._solvers: dict[tuple[int, int], object] = {}
         self._residuals: dict[int, object] = {}
-        self.last = None  # the CasADi Function of the last solve (for its stats())
+        self.last = None  # the NLP of the last solve (for its stats())
 
     def _size(self, n: int) -> int:
         """Sample slots of the NLP that solves a problem of ``n`` samples: ``n`` rounded up
@@ -527,7 +526,7 @@ class CasadiSolver:
             if jac_c is not None:
                 jac, hess = jac_c, hess_c
         opts = {**opts, "hess_lag": hess, "jac_fg": jac}
-        return ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts)
+        return _BufferedNlp(ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
 
     def heading_gradient(self, window: WindowSamples, fixed, x_free, theta) -> np.ndarray:
         """G = d theta / d x_free (N, len(x_free)) of the off-axle headings ``theta`` (N,)
@@ -584,19 +583,50 @@ class CasadiSolver:
         slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
         params.append(slot.ravel(order="F"))
         rows = 1 + len(_G_ORDER) + self.config.collision_slots
-        ubg = np.tile(np.where(np.arange(size) < n, 0.0, np.inf), rows)
         z0 = self.vehicles.deviation_radius**2 if prob.z0 is None else prob.z0
         lam = np.zeros((rows, size))
         if prob.lam_g0 is not None:  # collision rows start from 0: their pairs are re-picked
             m = 1 + len(_G_ORDER)
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
-        p = np.concatenate([np.ravel(q) for q in params])
+        ubg = np.zeros((rows, size))
+        ubg[:, n:] = np.inf
         with _quiet_stdout():
-            sol = solver(x0=np.append(prob.x0, z0), p=p, ubg=ubg, lbg=-np.inf, lam_g0=lam.ravel())
-        xs = np.asarray(sol["x"]).ravel()
-        prob.lam_g = np.asarray(sol["lam_g"]).reshape(rows, size)[:, :n]
+            out = solver(x0=np.append(prob.x0, z0), p=np.concatenate(params), ubg=ubg, lam_g0=lam)
+        xs = out["x"].copy()
+        prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
         status = solver.stats()["return_status"]
         return xs[:-1], float(xs[-1]), status
+
+
+class _BufferedNlp:
+    """An nlpsol Function called through CasADi's buffers (``Function.buffer``): inputs and
+    outputs are numpy arrays it reads and writes in place, so a call does not convert its
+    thousands of parameters to and from DM (about 0.25 ms a call)."""
+
+    def __init__(self, function):
+        self.function = function
+        self._buffer, self._eval = function.buffer()
+        self.inputs = {}
+        for i in range(function.n_in()):
+            self.inputs[function.name_in(i)] = array = np.zeros(function.nnz_in(i))
+            self._buffer.set_arg(i, memoryview(array))
+        self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
+        self.inputs["lbg"][:] = -np.inf
+        self.outputs = {}
+        for i in range(function.n_out()):
+            self.outputs[function.name_out(i)] = array = np.zeros(function.nnz_out(i))
+            self._buffer.set_res(i, memoryview(array))
+
+    def __call__(self, **inputs) -> dict:
+        """Solve with ``inputs`` (arrays, raveled column-major as CasADi's) changed from the
+        last call; the outputs are this object's arrays, overwritten by the next call."""
+        for name, value in inputs.items():
+            self.inputs[name][:] = np.ravel(value)
+        self._eval()
+        return self.outputs
+
+    def stats(self) -> dict:
+        return self._buffer.stats()
 
 
 def _symbolic_samples(ca, n: int, length) -> tuple[WindowSamples, list]:

@@ -66,9 +66,21 @@ def scale(a: Jet, k) -> Jet:
     return [k * ai for ai in a]
 
 
+def _times(k: int, x):
+    """``k * x`` for a binomial coefficient ``k``, without the product when k == 1 (the
+    Leibniz sums below round exactly as ``sum(comb(k, j) * a[j] * b[k - j])``)."""
+    return x if k == 1 else k * x
+
+
 def mul(a: Jet, b: Jet) -> Jet:
     n = order(a, b)
-    return [sum(comb(k, j) * a[j] * b[k - j] for j in range(k + 1)) for k in range(n + 1)]
+    out: Jet = []
+    for k in range(n + 1):
+        acc = a[0] * b[k]
+        for j in range(1, k + 1):
+            acc = acc + _times(comb(k, j), a[j]) * b[k - j]
+        out.append(acc)
+    return out
 
 
 def div(a: Jet, b: Jet) -> Jet:
@@ -78,7 +90,7 @@ def div(a: Jet, b: Jet) -> Jet:
     for k in range(n + 1):
         acc = a[k]
         for j in range(1, k + 1):
-            acc = acc - comb(k, j) * b[j] * c[k - j]
+            acc = acc - _times(comb(k, j), b[j]) * c[k - j]
         c.append(acc / b[0])
     return c
 
@@ -86,11 +98,12 @@ def div(a: Jet, b: Jet) -> Jet:
 def jsqrt(a: Jet) -> Jet:
     """sqrt(a); a[0] must be positive."""
     s: Jet = [sqrt(a[0])]
+    twice = 2.0 * s[0]
     for k in range(1, len(a)):
         acc = a[k]
         for j in range(1, k):
-            acc = acc - comb(k, j) * s[j] * s[k - j]
-        s.append(acc / (2.0 * s[0]))
+            acc = acc - _times(comb(k, j), s[j]) * s[k - j]
+        s.append(acc / twice)
     return s
 
 
