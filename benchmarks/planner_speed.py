@@ -20,8 +20,9 @@ minus the steady median on the same window (a fallback builds the full NLP when 
 Medians pool every timed solve over windows and repeats. ``objective_gap`` is the largest
 over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max dev^2.
 
-Targets: the CasADi median <= 10 ms at 100 points, and >= 50x faster than SLSQP at an equal
-optimum (the paper: 0.9 s with CFSQP for 8 parameters and 100 points). The human-readable
+Targets (issue 9): the CasADi median <= 5 ms at 100 points, >= 100x faster than SLSQP at an
+equal optimum (the paper: 0.9 s with CFSQP for 8 parameters and 100 points), and receding
+windows warm-started from the previous window's solution <= 1 ms. The human-readable
 mode also breaks the CasADi time down by ``solver.stats()`` (t_wall_*/t_proc_* per window
 solve: nlp_hess_l, QP, nlp_jac_fg, nlp_fg, linesearch, ...), plus the rest of the NLP call and
 the window-level work around it. Wall times on a loaded machine are noisy (CasADi's CPU time,
@@ -64,9 +65,16 @@ solve_window = FM._solve_window
 time_of_sigma = FM._time_of_sigma
 
 
-def casadi_stats(solver: FM.CasadiSolver) -> dict:
-    """``stats()`` of the last NLP call of ``solver`` (its cached CasADi Function)."""
-    return dict(solver.last.stats())
+def casadi_stats(solver: FM.CasadiSolver, previous: dict) -> dict:
+    """``stats()`` of the last NLP call of ``solver``. Its NLPs are called through CasADi's
+    buffers, whose timers and call counts add up over calls: those are the difference from
+    ``previous``, {NLP id: its stats after its previous call} (updated)."""
+    nlp = solver.last
+    now = dict(nlp.stats())
+    before = previous.get(id(nlp), {})
+    previous[id(nlp)] = now
+    cumulative = ("t_proc_", "t_wall_", "n_call_")
+    return {k: v - before.get(k, 0) if k.startswith(cumulative) else v for k, v in now.items()}
 
 
 def built_nlps(solver: FM.CasadiSolver) -> dict:
@@ -79,8 +87,9 @@ def built_nlps(solver: FM.CasadiSolver) -> dict:
 ORDER = 4
 PARAMS = {8: 1, 10: 0}  # n_params -> fixed_start at order 4
 WINDOW_STARTS = (0.0, 130.0, 260.0)  # [m] after the path's start; the path is ~366 m long
-TARGET_CASADI_S = 0.010  # at 100 points
-TARGET_RATIO = 50.0
+TARGET_CASADI_S = 0.005  # cold, at 8 parameters and 100 points (issue 9)
+TARGET_RATIO = 100.0
+TARGET_WARM_S = 0.001  # receding windows warm-started from the previous one
 QUICK_POINTS = 1000  # --quick trims problems with at least this many points
 GAP_TOL = 1e-4  # objective_gap below which both solvers reached the same optimum
 PAPER_CFSQP_S = 0.9  # 8 parameters, 100 points (Hao et al. 2004, section 4)
@@ -124,6 +133,7 @@ class _Timed:
     def __init__(self, inner):
         self.inner = inner
         self.calls: list[tuple[float, float, dict | None, int]] = []
+        self._stats: dict = {}  # casadi_stats' previous stats per NLP
 
     def solve(self, prob):
         tic, cpu = time.perf_counter(), time.process_time()
@@ -131,7 +141,7 @@ class _Timed:
         wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
         stats = None
         if isinstance(self.inner, FM.CasadiSolver):
-            stats = casadi_stats(self.inner)
+            stats = casadi_stats(self.inner, self._stats)
         self.calls.append((wall, cpu, stats, len(prob.samples.tau)))
         return out
 
@@ -253,7 +263,8 @@ def receding_windows(
     """The receding windows of ``plan_formation`` (``RECEDING_M``) after the first, each
     solved warm (from the previous window's shifted free coefficients, at the continuity the
     plan kept) and cold (zero start), interleaved, with one solver whose NLPs an untimed
-    pass builds. Returns (warm [s], cold [s], largest objective gap, warm solves that failed).
+    pass builds. Returns (warm, cold: [(wall, CPU)] [s], largest objective gap, warm solves
+    that failed).
     """
     length, commit = RECEDING_M
     cfg = FM.PlannerConfig(
@@ -288,9 +299,9 @@ def receding_windows(
         for samples, times, fixed, x0 in problems:
             objectives = []
             for start, out in ((x0, warm), (np.zeros_like(x0), cold)):
-                tic = time.perf_counter()
+                tic, cpu = time.perf_counter(), time.process_time()
                 win, bad = solve_window(solver, samples, fixed, start, vehicles, offset, cfg, times)
-                out.append(time.perf_counter() - tic)
+                out.append((time.perf_counter() - tic, time.process_time() - cpu))
                 objectives.append(float(win.objective))
                 failed += bool(bad) and out is warm
             gap = max(gap, abs(objectives[0] - objectives[1]) / max(*map(abs, objectives), 1e-12))
@@ -457,6 +468,16 @@ def print_targets(rows: list[dict]) -> None:
                 f"equal optimum (gap {r['objective_gap']:.1e} <= {GAP_TOL:g}): "
                 f"{'yes' if same else 'NO'} ... {'PASS' if ok else 'FAIL'}"
             )
+        if "casadi_warm_median_s" in r:
+            ok = r["casadi_warm_median_s"] <= TARGET_WARM_S and not r["warm_failed"]
+            print(
+                f"{tag} receding windows warm {_fmt_s(r['casadi_warm_median_s'])} (CPU "
+                f"{_fmt_s(r['casadi_warm_cpu_median_s'])}), cold "
+                f"{_fmt_s(r['casadi_receding_cold_median_s'])} (CPU "
+                f"{_fmt_s(r['casadi_receding_cold_cpu_median_s'])}), gap "
+                f"{r['warm_objective_gap']:.1e}, {r['warm_failed']} failed: warm <= "
+                f"{TARGET_WARM_S * 1e3:.0f} ms ... {'PASS' if ok else 'FAIL'}"
+            )
         if r["n_params"] == 8 and r["n_points"] == 100:
             print(
                 f"{tag} paper (CFSQP, 2004 hardware) {PAPER_CFSQP_S} s -> "
@@ -579,8 +600,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 warm, cold, gap, failed = receding_windows(
                     traj, vehicles, offset, n_params, n_points, reps["casadi"], bar, args.codegen
                 )
-                rows[-1]["casadi_warm_median_s"] = statistics.median(warm)
-                rows[-1]["casadi_receding_cold_median_s"] = statistics.median(cold)
+                for key, runs in (("casadi_warm", warm), ("casadi_receding_cold", cold)):
+                    rows[-1][f"{key}_median_s"] = statistics.median(w for w, _ in runs)
+                    rows[-1][f"{key}_cpu_median_s"] = statistics.median(c for _, c in runs)
                 rows[-1]["warm_objective_gap"] = gap
                 rows[-1]["warm_failed"] = failed
 

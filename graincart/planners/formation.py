@@ -1456,6 +1456,8 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
         subset = _seed_samples(_excess(terms, 0.0, gaps, vehicles))
         subset = subset if len(subset) <= k else None
     x, z, lam, pair_rounds, screen_rounds, linear_rounds = x0, None, None, 0, 0, 0
+    if terms["dev_sq"].max() > 0.0:  # the epigraph variable starts at the start's objective
+        z = float(terms["dev_sq"].max())
     while True:
         rows = slice(None) if subset is None else subset
         slots = slots_from_gaps(
