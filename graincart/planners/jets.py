@@ -10,7 +10,7 @@ lowest-order operand.
 
 from __future__ import annotations
 
-from math import comb
+from math import comb, perm
 
 import numpy as np
 
@@ -200,11 +200,12 @@ def polynomial(coeffs, tau, scale_: float = 1.0, n: int = 4) -> Jet:
     """
     if not is_symbolic(tau):
         tau = np.asarray(tau, dtype=float)
+    powers = [tau**j for j in range(len(coeffs))]  # each tau ** j once
     out: Jet = []
     for d in range(n + 1):
         acc = 0.0 * tau
         for k in range(d, len(coeffs)):
-            falling = float(np.prod(np.arange(k - d + 1, k + 1))) if d else 1.0
-            acc = acc + coeffs[k] * (falling * tau ** (k - d))
+            falling = float(perm(k, d))  # k! / (k - d)!
+            acc = acc + coeffs[k] * (falling * powers[k - d])
         out.append(acc / scale_**d)
     return out
