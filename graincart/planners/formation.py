@@ -19,8 +19,11 @@ plan is purely geometric and a stopping combine is harmless (see
 [0, 1], W the window length. Time enters only when a plan is evaluated.
 
 **Solvers.** ``"casadi"``: the problem is built once per shape (sample slots, order, fixed
-coefficients) as a CasADi SX graph with the combine samples and their tau as parameters,
-and solved with ``sqpmethod`` + qpOASES, warm-started. It holds ``sample_slots`` samples,
+coefficients) as a CasADi SX graph and solved with ``sqpmethod`` + qpOASES, warm-started.
+Its parameters are, per sample, the cart jet and the deviation as affine maps of the free
+coefficients (numeric, :func:`_affine_columns`), so the graph holds only the nonlinear rest
+of the chain, and its Jacobian and Lagrangian Hessian go through those maps sample by sample
+(:func:`_structured_derivatives`). It holds ``sample_slots`` samples,
 not all: a window starts from a screened subset (samples spread over it, and where each
 constraint is largest at the start); after each solve every constraint is checked at every
 sample, the violated local maxima are added and the NLP is solved again, until none is
@@ -417,10 +420,10 @@ class _Problem:
     lam_g0: np.ndarray | None = None  # CasADi: (rows, n') multipliers of the first n' samples
     lam_g: np.ndarray | None = None  # CasADi: (rows, n) multipliers of the solution (by solve)
     window: WindowSamples | None = None  # off-axle: every sample (its heading ODE needs all)
-    subset: np.ndarray | None = None  # off-axle: indices of ``samples`` in ``window``
+    subset: np.ndarray | None = None  # CasADi: indices of ``samples`` in ``window``
     theta0: np.ndarray | None = None  # off-axle: the headings at x0, every sample [rad]
     theta_gradient: np.ndarray | None = None  # CasADi, off-axle: d theta0 / d x0 (by solve)
-    affine: np.ndarray | None = None  # CasADi: ``_affine_columns`` of every sample (window)
+    affine: np.ndarray | None = None  # CasADi: ``_affine_columns`` of ``window``
 
 
 def _split(x_free, fixed, n_coeffs):
@@ -570,14 +573,10 @@ class CasadiSolver:
                 self._solvers[n_fixed, size] = self._build(n_fixed, size)
         solver = self.last = self._solvers[n_fixed, size]
         pad = np.minimum(np.arange(size), n - 1)  # unused slots repeat the last sample
-        affine = prob.affine
-        if affine is None:
-            affine = _affine_columns(prob.samples, prob.fixed, self.config.n_coeffs, self.offset)
-        rows = pad if prob.subset is None else prob.subset[pad]
-        params = [affine[rows].ravel(order="F")]
+        rows = prob.subset[pad]  # the window's samples in the slots
+        params = [prob.affine[rows].ravel(order="F")]
         if self.vehicles.mount == "off_axle":
             gradient = self.heading_gradient(prob.window, prob.fixed, prob.x0, prob.theta0)
-            rows = prob.subset[pad]
             params += [prob.theta0[rows], gradient[rows].ravel(order="F"), prob.x0]
             prob.theta_gradient = gradient
         slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
@@ -601,7 +600,7 @@ class CasadiSolver:
 class _BufferedNlp:
     """An nlpsol Function called through CasADi's buffers (``Function.buffer``): inputs and
     outputs are numpy arrays it reads and writes in place, so a call does not convert its
-    thousands of parameters to and from DM (about 0.25 ms a call)."""
+    thousands of parameters to and from DM (about 0.2 ms a call)."""
 
     def __init__(self, function):
         self.function = function
@@ -712,8 +711,10 @@ def _structured_derivatives(ca, nlp, symbols, vehicles, config, n: int, nfree: i
     The constraints at sample i depend on the free coefficients x only through
     u_i = M_i x + m_i (the cart jet, the deviation and, off-axle, the heading model; M_i, m_i
     numeric, from the parameters), so the Hessian is sum_i M_i' H_u,i M_i with H_u,i the
-    small Hessian of one sample's rows in u, and the Jacobian J_u,i M_i: 35 % fewer SX
-    instructions than CasADi's own derivatives of the whole NLP.
+    small Hessian of one sample's rows in u, and the Jacobian J_u,i M_i: 35 % (Hessian) and
+    18 % (Jacobian) fewer SX instructions than CasADi's own derivatives of the NLP: about as
+    fast interpreted, and compiled (:mod:`graincart.planners.codegen`) the Hessian runs 2.6
+    times faster than CasADi's own compiled one and compiles in half the time.
     """
     k = config.collision_slots
     off_axle = vehicles.mount == "off_axle"
