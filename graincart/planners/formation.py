@@ -416,7 +416,7 @@ class _Problem:
     fixed: np.ndarray  # (2, n_fixed) leading coefficients of a and b
     slots: dict
     x0: np.ndarray  # free coefficients, a then b
-    z0: float | None = None  # CasADi: start of the epigraph variable [m^2] (None: R^2)
+    z0: float | None = None  # CasADi: start of the epigraph variable [m^2] (default R^2)
     lam_g0: np.ndarray | None = None  # CasADi: (rows, n') multipliers of the first n' samples
     lam_g: np.ndarray | None = None  # CasADi: (rows, n) multipliers of the solution (by solve)
     window: WindowSamples | None = None  # off-axle: every sample (its heading ODE needs all)
@@ -1456,8 +1456,9 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     if k is not None and k < config.n_points:
         subset = _seed_samples(_excess(terms, 0.0, gaps, vehicles))
         subset = subset if len(subset) <= k else None
-    x, lam, pair_rounds, screen_rounds, linear_rounds = x0, None, 0, 0, 0
-    z = z_x0 = float(terms["dev_sq"].max())  # the epigraph variable: the start's objective
+    x, z, lam, pair_rounds, screen_rounds, linear_rounds = x0, None, None, 0, 0, 0
+    if terms["dev_sq"].max() > 0.0:  # the epigraph variable starts at the start's objective
+        z = float(terms["dev_sq"].max())
     while True:
         rows = slice(None) if subset is None else subset
         slots = slots_from_gaps(
@@ -1496,7 +1497,7 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
                 or len(subset) + len(missed) > k
                 or (missed.size and screen_rounds >= SCREEN_ROUNDS)
             ):
-                subset, x, z, lam, pair_rounds, theta = None, x0, z_x0, None, 0, theta_x0
+                subset, x, z, lam, pair_rounds, theta = None, x0, None, None, 0, theta_x0
                 continue
             if missed.size:
                 subset = np.concatenate([subset, missed])
