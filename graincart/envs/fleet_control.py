@@ -445,10 +445,13 @@ class FleetController:
         return False
 
     def _flee(self, j: int) -> tuple[float, float] | None:
-        """Drive away, square to its heading, from a combine whose next 12 s pass within
-        ``combine_keepout_m`` of cart j's tractor or cart; None if none does."""
+        """Drive away, square to its heading, from a moving combine whose next 12 s pass
+        within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
+        is behind); None if none does."""
         w, unit = self.world, self.world.carts[j]
         for c in w.combines:
+            if c.state == "done" or c.speed_scale <= 0.0:
+                continue  # standing: an obstacle for the routes, not a threat
             for dt in (0.0, 3.0, 6.0, 9.0, 12.0):
                 cx, cy, tc = c.track.pose(c.tau + dt * c.speed_scale)
                 for px, py in (unit.tr[:2], unit.ka[:2]):
@@ -461,7 +464,8 @@ class FleetController:
                     x, y, th = unit.tr[:3]
                     alpha = wrap_angle(math.atan2(ny, nx) - th)
                     if abs(alpha) > 0.6 * math.pi and self._can_reverse(j):
-                        return self._reverse(j)  # the way out is behind
+                        self.plans[j].back_from = tuple(unit.tr[:2])  # the way out is behind
+                        return self._reverse(j)
                     v = self.speed if abs(alpha) < math.pi / 2 else 2.0
                     return self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
         return None
