@@ -443,7 +443,8 @@ def _add_harvest_parser(sub, formatter) -> None:
             "Plan the combines' routes on a field boundary (headlands, swaths, lands), run the "
             "fleet world with the model-based baseline (dispatcher, cart routes over harvested "
             "ground, formation tracking, trucks) and write OUT/summary.json, OUT/map.png (paths "
-            "coloured by cycle state, where combines waited) and OUT/gantt.png. Without "
+            "coloured by cycle state, where combines waited), OUT/gantt.png and OUT/video.gif "
+            "(cart 0's first unload cycle, the view following it). Without "
             "--field the embedded default field; without --yield a procedural yield map."
         ),
     )
@@ -469,12 +470,19 @@ def _add_harvest_parser(sub, formatter) -> None:
     harvest.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     harvest.add_argument("--out", required=True, metavar="DIR", help="output folder")
     harvest.add_argument("--quiet", action="store_true", help="no progress bar")
+    harvest.add_argument("--no-video", action="store_true", help="skip OUT/video.gif")
     harvest.set_defaults(func=cmd_harvest)
 
 
 def cmd_harvest(args) -> int:
-    """``graincart harvest``: a whole field, summary.json, map.png and gantt.png."""
-    from graincart.bench.harvest import run_harvest, save_gantt, save_map, write_summary
+    """``graincart harvest``: a whole field, summary.json, map.png, gantt.png, video.gif."""
+    from graincart.bench.harvest import (
+        run_harvest,
+        save_gantt,
+        save_map,
+        save_video,
+        write_summary,
+    )
     from graincart.field.boundaries import default_field, load_field
     from graincart.field.yieldmap import yield_from_file
 
@@ -489,9 +497,11 @@ def cmd_harvest(args) -> int:
         dispatcher=args.dispatcher,
         seed=args.seed,
         progress=not args.quiet,
+        video=not args.no_video,
     )
     out = Path(args.out)
-    summary = {**result.summary, "command": _command_line(args)}
+    video = save_video(result, out / "video.gif")
+    summary = {**result.summary, "video": video, "command": _command_line(args)}
     write_summary(summary, out / "summary.json")
     save_map(result, out / "map.png")
     save_gantt(result, out / "gantt.png")

@@ -2,17 +2,26 @@
 
 import json
 import math
+from itertools import pairwise
 
+import imageio.v3 as imageio
 import numpy as np
 import pytest
 import shapely
 
-from graincart.bench.harvest import run_harvest
+from graincart.bench.harvest import (
+    VIDEO_CAP_S,
+    VIDEO_DT_S,
+    VIDEO_LEAD_S,
+    VIDEO_SIZE_PX,
+    VIDEO_TAIL_S,
+    run_harvest,
+)
 from graincart.cli import main
 from graincart.envs.fleet_control import FleetController
 from graincart.envs.fleet_setup import HarvestError, build_fleet
 from graincart.envs.world import wrap_angle
-from graincart.field.boundaries import Field
+from graincart.field.boundaries import Field, load_field
 from graincart.field.coverage import CoverageError
 
 
@@ -65,11 +74,11 @@ def test_combines_open_the_field_in_echelon_and_keep_their_distance():
     assert world.combines[1].tau > world.combines[1].track.t_start + 60.0  # it does go
 
 
-def test_harvest_command_writes_summary_map_and_gantt(tmp_path, capsys):
+def test_harvest_command_writes_summary_map_gantt_and_video(tmp_path, capsys):
     out = tmp_path / "run"
     field = tmp_path / "field.geojson"
-    lon0, lat0 = -93.0, 45.0  # a 200 x 100 m rectangle in lon/lat (GeoJSON's WGS 84)
-    dlon, dlat = 200.0 / (111320.0 * math.cos(math.radians(lat0))), 100.0 / 110574.0
+    lon0, lat0 = -93.0, 45.0  # a 220 x 110 m rectangle in lon/lat (GeoJSON's WGS 84)
+    dlon, dlat = 220.0 / (111320.0 * math.cos(math.radians(lat0))), 110.0 / 110574.0
     ring = [[lon0, lat0], [lon0 + dlon, lat0], [lon0 + dlon, lat0 + dlat], [lon0, lat0 + dlat]]
     geometry = {"type": "Polygon", "coordinates": [[*ring, ring[0]]]}
     field.write_text(json.dumps({"type": "Feature", "geometry": geometry, "properties": {}}))
@@ -94,6 +103,26 @@ def test_harvest_command_writes_summary_map_and_gantt(tmp_path, capsys):
         assert key in summary
     assert (out / "map.png").stat().st_size > 10_000
     assert (out / "gantt.png").stat().st_size > 5_000
+
+    # the video: cart 0's first unload cycle, in frames of the renderer's size
+    frames = imageio.imread(out / "video.gif", index=None)
+    video = summary["video"]
+    width, height = VIDEO_SIZE_PX
+    assert video["frames"] == len(frames) > 10 and frames.shape[1:] == (height, width, 3)
+    assert not np.array_equal(frames[0], frames[-1])
+    # drawing it changed nothing: the same run without a video has the same summary
+    plain = run_harvest(load_field(field), combines=1, carts=1)
+    wall = {"wall_s", "sim_s_per_wall_s"}
+    assert {k: v for k, v in plain.summary.items() if k not in wall} == {
+        k: v for k, v in summary.items() if k not in wall | {"video", "command"}
+    }
+    cart0 = [(t, st) for t, kind, j, st in plain.world.log if kind == "cart" and j == 0]
+    rendezvous = next(t for t, st in cart0 if st == "rendezvous")
+    left = next((t for (_, st), (t, _) in pairwise(cart0) if st == "unloading"), math.inf)
+    t0 = max(0.0, rendezvous - VIDEO_LEAD_S)
+    assert t0 <= video["t0_s"] < t0 + VIDEO_DT_S + 0.2  # the first frame on or after t0
+    t1 = min(left + VIDEO_TAIL_S, rendezvous - VIDEO_LEAD_S + VIDEO_CAP_S)
+    assert t1 - VIDEO_DT_S - 0.2 < video["t1_s"] <= t1 + 0.2
 
 
 def test_bad_inputs_fail_in_one_line(tmp_path, capsys):

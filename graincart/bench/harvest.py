@@ -29,6 +29,15 @@ TIME_LIMIT_FACTOR = 3.0
 TIME_LIMIT_EXTRA_S = 1800.0
 RECORD_DT_S = 1.0
 """Path samples for the map, every this many simulated seconds."""
+VIDEO_DT_S = 6.0
+"""One video frame every this many simulated seconds (a 900 s stretch: 150 frames)."""
+VIDEO_LEAD_S = 30.0
+VIDEO_TAIL_S = 60.0
+VIDEO_CAP_S = 900.0
+VIDEO_VIEW_M = (160.0, 100.0)
+"""The video's window (width, height) [m], centred on cart 0 (4.6 px/m in 960 x 600 px)."""
+VIDEO_SIZE_PX = (960, 600)
+VIDEO_FRAME_MS = 100
 
 
 @dataclass
@@ -40,6 +49,52 @@ class HarvestResult:
     world: World
     paths: dict = field(repr=False)
     waits: list = field(repr=False)
+    video: Stretch | None = field(default=None, repr=False)
+
+
+class Stretch:
+    """Frames of cart 0's first unload cycle, drawn by :class:`FleetRenderer` in a window
+    that follows the cart: from ``VIDEO_LEAD_S`` before it first enters "rendezvous" to
+    ``VIDEO_TAIL_S`` after it first leaves "unloading", at most ``VIDEO_CAP_S``, one frame
+    every ``VIDEO_DT_S`` [s]. Call :meth:`step` after every world step; it only reads the
+    world. ``times`` [s] and ``frames`` ((height, width, 3) uint8) are the frames kept."""
+
+    def __init__(self, world: World, polygon):
+        from collections import deque
+
+        from graincart.envs.rendering import FleetRenderer
+
+        self.world, self.renderer = (
+            world,
+            FleetRenderer(world, polygon, VIDEO_SIZE_PX, view=VIDEO_VIEW_M),
+        )
+        self.times, self.frames = [], []
+        self._lead = deque(maxlen=math.ceil(VIDEO_LEAD_S / VIDEO_DT_S) + 1)  # (time, frame)
+        self._next, self._end, self.finished = 0.0, math.inf, False
+        self.started_s = self._state = None  # started_s: cart 0's first rendezvous [s]
+
+    def step(self) -> None:
+        w = self.world
+        now, state = w.time_s, w.carts[0].state
+        if self.started_s is None and state == "rendezvous":
+            self.started_s = now
+            self._end = now - VIDEO_LEAD_S + VIDEO_CAP_S
+            kept = [(t, f) for t, f in self._lead if t >= now - VIDEO_LEAD_S - 1e-9]
+            self.times, self.frames = [t for t, _ in kept], [f for _, f in kept]
+        elif self.started_s is not None and self._state == "unloading" and state != "unloading":
+            self._end = min(self._end, now + VIDEO_TAIL_S)
+        self._state = state
+        if now > self._end:
+            self.finished = True
+        elif now >= self._next:
+            self._next += VIDEO_DT_S
+            self.renderer.draw(centre=w.carts[0].ka[:2])
+            frame = self.renderer.rgb_array()
+            if self.started_s is None:
+                self._lead.append((now, frame))
+            else:
+                self.times.append(now)
+                self.frames.append(frame)
 
 
 def run_harvest(
@@ -54,6 +109,7 @@ def run_harvest(
     seed: int = 0,
     vehicles: VehicleSet | None = None,
     progress: bool = False,
+    video: bool = False,
 ) -> HarvestResult:
     """Harvest ``field_`` (see the module docstring) and return the result.
 
@@ -65,6 +121,7 @@ def run_harvest(
         seed: the world's random seed (and the procedural yield's).
         vehicles: the vehicle set (default full-scale).
         progress: show a tqdm progress bar of simulated time.
+        video: record a :class:`Stretch` (``result.video``; write it with :func:`save_video`).
     """
     setup = build_fleet(
         field_,
@@ -94,11 +151,14 @@ def run_harvest(
 
         bar = tqdm(total=round(lower_bound), unit="sim s", desc="harvest", leave=False)
     states = [u.state for u in world.carts]
+    stretch = Stretch(world, field_.polygon) if video else None
     try:
         while world.time_s < limit and not controller.done():
             commands, scales = controller.act()
             world.step_fleet(commands, scales)
             min_clearance = min(min_clearance, world.min_clearance_m)
+            if stretch is not None and not stretch.finished:
+                stretch.step()
             for j, unit in enumerate(world.carts):
                 if unit.state != states[j] and unit.state == "departing":
                     departures.append(unit.cart_kg / v.cart.capacity_kg)
@@ -162,7 +222,9 @@ def run_harvest(
         "wall_s": wall,
         "sim_s_per_wall_s": world.time_s / wall if wall > 0 else None,
     }
-    return HarvestResult(summary, plan, world, paths, waits)
+    if stretch is not None and stretch.started_s is None:
+        stretch = None  # cart 0 never went to a combine: no stretch to show
+    return HarvestResult(summary, plan, world, paths, waits, stretch)
 
 
 # ---------------------------------------------------------------------- outputs
@@ -285,6 +347,25 @@ def save_gantt(result: HarvestResult, path: str | Path) -> Path:
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("machine states", fontsize=9)
     return _save(fig, Path(path))
+
+
+def save_video(result: HarvestResult, path: str | Path) -> dict | None:
+    """Write the run's :class:`Stretch` as a GIF, atomically; its summary entry (path, first
+    and last frame's time [s], frames), or None where the run recorded none."""
+    stretch = result.video
+    if stretch is None:
+        return None
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        imageio.mimsave(tmp, stretch.frames, format="GIF", duration=VIDEO_FRAME_MS, loop=0)
+    return {
+        "path": str(path),
+        "t0_s": stretch.times[0],
+        "t1_s": stretch.times[-1],
+        "frames": len(stretch.frames),
+    }
 
 
 def write_summary(summary: dict, path: str | Path) -> Path:

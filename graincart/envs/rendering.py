@@ -342,6 +342,8 @@ class FleetRenderer(_Canvas):
         size: (width, height) of the frame [px]; the panel takes ``PANEL_PX`` of the width.
         human: show every frame in a window (off-screen, with one warning, without a display).
         fps: frame rate of the window [1/s]; agent: index of the cart ringed, or None.
+        view: (width, height) [m] of a window the map shows, centred on :meth:`draw`'s
+            ``centre`` (to follow a machine on a large field); default the whole crop grid.
     """
 
     PANEL_PX = 230
@@ -354,6 +356,7 @@ class FleetRenderer(_Canvas):
         human: bool = False,
         fps: float = 10.0,
         agent: int | None = None,
+        view: tuple[float, float] | None = None,
     ):
         if not human and _no_display():
             os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -365,21 +368,12 @@ class FleetRenderer(_Canvas):
         ny, nx = crop.shape
         width_m, height_m = nx * crop.cell_m, ny * crop.cell_m
         map_w = size[0] - self.PANEL_PX
-        self.px_per_m = min(map_w / width_m, size[1] / height_m)
-        self.view_m, self.grid_m = width_m, None
+        view_w, view_h = (width_m, height_m) if view is None else view
+        self.px_per_m = min(map_w / view_w, size[1] / view_h)
+        self.view_m, self.grid_m = view_w, None
         self._scale_m = self._scale_length()
-        # the map's centre lands at (map_w / 2, size[1] / 2): shift the view's centre
-        cx, cy = crop.x0 + width_m / 2, crop.y0 + height_m / 2
-        self._centre = (cx + (size[0] - map_w) / 2 / self.px_per_m, cy)
-        self._cells_px = (round(width_m * self.px_per_m), round(height_m * self.px_per_m))
-        self._corner = self._screen(np.array([[crop.x0, crop.y0 + height_m]]))[0]
-        self._parts = [
-            (
-                self._screen(np.asarray(part.exterior.coords)).tolist(),
-                [self._screen(np.asarray(h.coords)).tolist() for h in part.interiors],
-            )
-            for part in getattr(polygon, "geoms", [polygon])
-        ]
+        self._field_parts = list(getattr(polygon, "geoms", [polygon]))
+        self._look_at((crop.x0 + width_m / 2, crop.y0 + height_m / 2))
         self._outlines = {
             "combine": self.vehicles.combine.outline(),
             "tractor": self.vehicles.tractor.outline(),
@@ -394,21 +388,54 @@ class FleetRenderer(_Canvas):
             pygame.display.set_caption("GrainCart field")
             self._clock = pygame.time.Clock()
 
-    def draw(self) -> None:
-        """Draw the world as it is now on :attr:`surface` (and the window, if any)."""
+    def _look_at(self, centre) -> None:
+        """Centre the map (left of the panel) on ``centre`` (x, y) [m]: the field's outline
+        in pixels and the crop cells in sight (``_cells``: row and column slices)."""
+        crop, k = self.world.crop, self.px_per_m
+        half_w, half_h = (self.size[0] - self.PANEL_PX) / 2 / k, self.size[1] / 2 / k
+        # the map's centre lands at (map_w / 2, size[1] / 2): shift the view's centre
+        self._centre = (centre[0] + self.PANEL_PX / 2 / k, centre[1])
+        ny, nx = crop.shape
+        cell = crop.cell_m
+        ix0, ix1 = np.clip(
+            np.floor((centre[0] - crop.x0 + np.array((-half_w, half_w))) / cell), 0, nx
+        )
+        iy0, iy1 = np.clip(
+            np.floor((centre[1] - crop.y0 + np.array((-half_h, half_h))) / cell), 0, ny
+        )
+        ix0, iy0 = int(ix0), int(iy0)
+        ix1, iy1 = int(ix1) + (ix1 < nx), int(iy1) + (iy1 < ny)  # the cell half in sight
+        self._cells = (slice(iy0, iy1), slice(ix0, ix1))
+        self._cells_px = (round((ix1 - ix0) * cell * k), round((iy1 - iy0) * cell * k))
+        top_left = (crop.x0 + ix0 * cell, crop.y0 + iy1 * cell)
+        self._corner = self._screen(np.array([top_left]))[0]
+        self._parts = [
+            (
+                self._screen(np.asarray(part.exterior.coords)).tolist(),
+                [self._screen(np.asarray(h.coords)).tolist() for h in part.interiors],
+            )
+            for part in self._field_parts
+        ]
+
+    def draw(self, centre=None) -> None:
+        """Draw the world as it is now on :attr:`surface` (and the window, if any), the map
+        centred on ``centre`` (x, y) [m] when given (else where it was)."""
         pg, w, surf = self._pg, self.world, self.surface
+        if centre is not None:
+            self._look_at(centre)
         surf.fill(EDGE)
         for exterior, holes in self._parts:
             pg.draw.polygon(surf, STUBBLE, exterior)
             for hole in holes:
                 pg.draw.polygon(surf, WATER, hole)
-        standing = w.crop.standing()[::-1].T  # (nx, ny), x right, y down
-        cells = np.empty((*standing.shape, 3), np.uint8)
-        cells[:] = _KEY
-        cells[standing] = FIELD
-        crop = pg.transform.scale(pg.surfarray.make_surface(cells), self._cells_px)
-        crop.set_colorkey(_KEY)
-        surf.blit(crop, self._corner)
+        standing = w.crop.standing()[self._cells][::-1].T  # (nx, ny), x right, y down
+        if standing.size:
+            cells = np.empty((*standing.shape, 3), np.uint8)
+            cells[:] = _KEY
+            cells[standing] = FIELD
+            crop = pg.transform.scale(pg.surfarray.make_surface(cells), self._cells_px)
+            crop.set_colorkey(_KEY)
+            surf.blit(crop, self._corner)
         for k, truck in enumerate(w.trucks):
             half = max(4.0, 6.0 * self.px_per_m)
             x, y = self._screen(np.array([[truck.x, truck.y]]))[0]
