@@ -34,10 +34,13 @@ VIDEO_DT_S = 6.0
 VIDEO_LEAD_S = 30.0
 VIDEO_TAIL_S = 60.0
 VIDEO_CAP_S = 900.0
+"""The stretch: from this long before cart 0's first rendezvous to this long after it first
+leaves "unloading", at most this long [s]."""
 VIDEO_VIEW_M = (160.0, 100.0)
 """The video's window (width, height) [m], centred on cart 0 (4.6 px/m in 960 x 600 px)."""
 VIDEO_SIZE_PX = (960, 600)
 VIDEO_FRAME_MS = 100
+"""Each frame shows this long in the GIF [ms] (6 simulated s: 60 times real time)."""
 
 
 @dataclass
@@ -64,10 +67,8 @@ class Stretch:
 
         from graincart.envs.rendering import FleetRenderer
 
-        self.world, self.renderer = (
-            world,
-            FleetRenderer(world, polygon, VIDEO_SIZE_PX, view=VIDEO_VIEW_M),
-        )
+        self.world = world
+        self.renderer = FleetRenderer(world, polygon, VIDEO_SIZE_PX, view=VIDEO_VIEW_M)
         self.times, self.frames = [], []
         self._lead = deque(maxlen=math.ceil(VIDEO_LEAD_S / VIDEO_DT_S) + 1)  # (time, frame)
         self._next, self._end, self.finished = 0.0, math.inf, False
