@@ -1364,7 +1364,7 @@ def demo_video(ctx: DemoContext, out: Path, frame_every: int = 20) -> dict:
             frames.append(env.render())
     env.close()
     gif = out / "episode.gif"
-    imageio.mimsave(gif, frames, duration=0.1, loop=0)
+    imageio.mimsave(gif, frames, duration=100, loop=0)  # [ms] per frame
     metrics = {k: v for k, v in info["episode_metrics"].items() if not isinstance(v, dict)}
     summary = {"gif": str(gif), "frames": len(frames), "steps": step, "episode_metrics": metrics}
     write_json(out / "summary.json", summary)
