@@ -426,8 +426,8 @@ class FleetController:
 
     def _in_echelon(self, i: int) -> bool:
         """Whether combine i must hold back: a combine of lower index runs the same way one
-        swath to the side (one ring further out while they open the field), less than
-        ``echelon_m`` ahead of it."""
+        swath out on its auger side (one ring further out while they open the field), less
+        than ``echelon_m`` ahead of it."""
         w = self.world
         x, y, th = w.combines[i].pose
         cs, sn = math.cos(th), math.sin(th)
@@ -437,10 +437,8 @@ class FleetController:
                 continue
             dx, dy = other.pose[0] - x, other.pose[1] - y
             along, across = cs * dx + sn * dy, -sn * dx + cs * dy
-            if (
-                -0.75 * width < along < self.config.echelon_m
-                and 0.5 * width < abs(across) < 1.5 * width
-            ):
+            side = across * math.copysign(1.0, w.offset[1])  # > 0: on the auger side
+            if -0.75 * width < along < self.config.echelon_m and 0.5 * width < side < 1.5 * width:
                 return True
         return False
 
