@@ -62,7 +62,7 @@ def test_combines_open_the_field_in_echelon_and_keep_their_distance():
     field = Field(shapely.box(0.0, 0.0, 300.0, 160.0), "", (0.0, 0.0), "box 300 x 160 m", ())
     setup = build_fleet(field, combines=2, carts=1, seed=0)
     world = setup.world
-    controller = FleetController(world, staging=setup.staging)
+    controller = FleetController(world, staging=setup.staging, opening_s=setup.opening_s)
     echelon = controller.config.echelon_m
     gaps = []
     while world.time_s < 300.0:

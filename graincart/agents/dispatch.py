@@ -241,7 +241,10 @@ class FleetDecisions:
         self.fleet.reset(seed=seed)
         if self.dispatcher is not None:
             world, staging = self.fleet.world, self.fleet.setup.staging
-            self.fleet.controller = FleetController(world, self.dispatcher, staging=staging)
+            opening = self.fleet.setup.opening_s
+            self.fleet.controller = FleetController(
+                world, self.dispatcher, staging=staging, opening_s=opening
+            )
         self.tally = _Tally(self.fleet.world, self.fleet.controller)
         self.pending = dict.fromkeys(self.possible_agents, 0.0)
         self.last_order = {a: (None, -math.inf) for a in self.possible_agents}

@@ -138,7 +138,7 @@ def run_harvest(
     crop = world.crop
     trajectories, plan = world.trajectories, setup.plan
     v = world.vehicles
-    controller = FleetController(world, dispatcher, staging=staging)
+    controller = FleetController(world, dispatcher, staging=staging, opening_s=setup.opening_s)
     limit = TIME_LIMIT_FACTOR * lower_bound + TIME_LIMIT_EXTRA_S
     paths = {("combine", i): [] for i in range(combines)}
     paths.update({("cart", j): [] for j in range(carts)})

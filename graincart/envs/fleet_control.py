@@ -257,7 +257,9 @@ class _CartPlan:
 
 class FleetController:
     """The model-based fleet baseline for a :class:`World` with a crop grid (see the module
-    docstring). ``staging`` gives each cart's parking pose (x, y, theta) [m, rad]."""
+    docstring). ``staging`` gives each cart's parking pose (x, y, theta) [m, rad];
+    ``opening_s`` each combine's track time at the end of its headland rings [s] (the
+    echelon rule holds until then; default: never)."""
 
     def __init__(
         self,
@@ -265,6 +267,7 @@ class FleetController:
         dispatcher: str = "heuristic",
         config: FleetConfig | None = None,
         staging=None,
+        opening_s=None,
     ):
         if dispatcher not in (*DISPATCHERS, "external"):
             raise ValueError(f"dispatcher must be one of {DISPATCHERS}, got {dispatcher!r}")
@@ -275,6 +278,8 @@ class FleetController:
         self.speed = min(self.config.cruise_speed_m_s, v.tractor.max_speed)
         self.gains = SamsonGains()
         self.staging = list(staging) if staging is not None else [u.tr[:3] for u in world.carts]
+        self.opening_s = list(opening_s) if opening_s is not None else [0.0] * len(world.combines)
+        """Track time each combine harvests its headland rings until (the echelon rule)."""
         self.plans = [_CartPlan() for _ in world.carts]
         self.calls: dict[int, float] = {}
         self._intake = [(0.0, 0.0)] * len(world.combines)
@@ -425,10 +430,12 @@ class FleetController:
         return self._reverse(j)
 
     def _in_echelon(self, i: int) -> bool:
-        """Whether combine i must hold back: a combine of lower index runs the same way one
-        swath out on its auger side (one ring further out while they open the field), less
-        than ``echelon_m`` ahead of it."""
+        """Whether combine i, on its headland rings, must hold back: a combine of lower
+        index runs the same way one swath out on its auger side (one ring further out: they
+        open the field), less than ``echelon_m`` ahead of it."""
         w = self.world
+        if w.combines[i].tau >= self.opening_s[i]:
+            return False
         x, y, th = w.combines[i].pose
         cs, sn = math.cos(th), math.sin(th)
         width = w.vehicles.combine.header_width
@@ -448,8 +455,8 @@ class FleetController:
         is behind); None if none does."""
         w, unit = self.world, self.world.carts[j]
         for c in w.combines:
-            if c.state == "done" or c.speed_scale <= 0.0:
-                continue  # standing: an obstacle for the routes, not a threat
+            if c.state == "done":
+                continue  # at its route end: an obstacle for the routes, not a threat
             for dt in (0.0, 3.0, 6.0, 9.0, 12.0):
                 cx, cy, tc = c.track.pose(c.tau + dt * c.speed_scale)
                 for px, py in (unit.tr[:2], unit.ka[:2]):
@@ -855,9 +862,6 @@ class FleetController:
             if not self._room_to_turn(unit.tr[:3], side):
                 side = -side
             if not self._room_to_turn(unit.tr[:3], side):
-                if self._can_reverse(j):  # back up backoff_m to make room (see _back_off)
-                    plan.back_from = tuple(unit.tr[:2])
-                    return self._reverse(j)
                 if plan.stuck_since is None:
                     plan.stuck_since = now
                 if now - plan.stuck_since < self.config.stuck_s:

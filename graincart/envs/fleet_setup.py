@@ -48,13 +48,15 @@ class FleetSetup:
     Attributes:
         world: the world (reset with the seed); plan: the combines' harvest plan;
         staging: each cart's parking pose (x, y, theta) [m, rad]; lower_bound_s: the
-        field time if no combine ever waited (its longest route) [s].
+        field time if no combine ever waited (its longest route) [s]; opening_s: each
+        combine's track time at the end of its headland rings [s].
     """
 
     world: World
     plan: HarvestPlan
     staging: list
     lower_bound_s: float
+    opening_s: list
 
 
 def _count(name: str, value, low: int) -> int:
@@ -114,6 +116,11 @@ def build_fleet(
     speed = HARVEST_SPEED_FRACTION * v.combine.max_speed
     trajectories = [route.trajectory(speed, TURN_SPEED_M_S) for route in plan.routes]
     lower_bound = max(t.t_end - t.t_start for t in trajectories)
+    opening = []
+    for route in plan.routes:
+        durations = route.durations(speed, TURN_SPEED_M_S)
+        rings = next((k for k, s in enumerate(route.segments) if s.kind == "swath"), len(durations))
+        opening.append(float(sum(durations[:rings])))
 
     def yields(gx, gy):
         return yield_map.at(np.c_[gx.ravel(), gy.ravel()]).reshape(gx.shape)
@@ -145,4 +152,4 @@ def build_fleet(
         control_dt=control_dt,
     )
     world.reset(seed)
-    return FleetSetup(world, plan, staging, lower_bound)
+    return FleetSetup(world, plan, staging, lower_bound, opening)

@@ -158,7 +158,9 @@ class FleetParallelEnv(ParallelEnv):
         w = self.world
         w.reset(self._np_random)
         dispatcher = "external" if self.action_level == "dispatch" else "heuristic"
-        self.controller = FleetController(w, dispatcher, staging=self.setup.staging)
+        self.controller = FleetController(
+            w, dispatcher, staging=self.setup.staging, opening_s=self.setup.opening_s
+        )
         for i in range(len(w.combines)):
             w.set_auger(i, "auto")
         self.agents = list(self.possible_agents)
