@@ -25,8 +25,8 @@ class _BaselineBesideAgent(FleetController):
     Until :class:`FleetController` takes such carts as a keyword, this overrides its
     ``_free`` and ``_drive``."""
 
-    def __init__(self, world, dispatcher: str, staging, drives_agent: bool):
-        super().__init__(world, dispatcher, staging=staging)
+    def __init__(self, world, dispatcher: str, staging, drives_agent: bool, opening_s=None):
+        super().__init__(world, dispatcher, staging=staging, opening_s=opening_s)
         self.drives_agent = drives_agent
 
     def act(self):
@@ -209,7 +209,11 @@ class GrainCartFieldEnv(gym.Env):
         observations, _ = fleet.reset(seed=seed)
         drive = fleet.action_level == "drive"
         self.controller = fleet.controller = _BaselineBesideAgent(
-            self.world, self.dispatcher, fleet.setup.staging, drives_agent=not drive
+            self.world,
+            self.dispatcher,
+            fleet.setup.staging,
+            drives_agent=not drive,
+            opening_s=fleet.setup.opening_s,
         )
         self._steps = 0
         self._running = True
