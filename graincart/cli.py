@@ -506,9 +506,10 @@ def cmd_harvest(args) -> int:
     save_map(result, out / "map.png")
     save_gantt(result, out / "gantt.png")
     s = summary
+    field_time = "unfinished" if s["field_time_s"] is None else f"{s['field_time_s']:.0f} s"
     print(
         f"{s['field']}: {s['harvested_area_ha']:.2f} of {s['field_area_ha']:.2f} ha, field time "
-        f"{s['field_time_s'] or float('nan'):.0f} s (bound {s['lower_bound_field_time_s']:.0f} s), "
+        f"{field_time} (bound {s['lower_bound_field_time_s']:.0f} s), "
         f"idle {sum(s['combine_idle_s']):.0f} s, collisions {s['collisions']}, crop run over "
         f"{s['crop_run_over_m2']:.0f} m^2 -> {out}"
     )
