@@ -93,19 +93,24 @@ class DispatchScenario:
         box = shapely.box(0.0, 0.0, self.width_m, self.height_m)
         return Field(box, source=f"box {self.width_m:g} x {self.height_m:g} m")
 
+    def env_kwargs(self, seed: int) -> dict:
+        """Keywords of the dispatch-level fleet env (or its one-cart view) of field seed
+        ``seed``."""
+        field_ = self.field()
+        return {
+            "field": field_,
+            "combines": self.combines,
+            "carts": self.carts,
+            "trucks": self.trucks,
+            "action_level": "dispatch",
+            "yield_map": procedural_yield(field_, mean_t_ha=self.mean_t_ha, seed=seed),
+            "control_dt": self.control_dt,
+            "max_cycles": max(1, round(self.max_field_s / self.control_dt)),
+        }
+
     def fleet(self, seed: int) -> FleetParallelEnv:
         """The dispatch-level fleet env of field seed ``seed`` (not yet reset)."""
-        field_ = self.field()
-        return FleetParallelEnv(
-            field=field_,
-            combines=self.combines,
-            carts=self.carts,
-            trucks=self.trucks,
-            action_level="dispatch",
-            yield_map=procedural_yield(field_, mean_t_ha=self.mean_t_ha, seed=seed),
-            control_dt=self.control_dt,
-            max_cycles=max(1, round(self.max_field_s / self.control_dt)),
-        )
+        return FleetParallelEnv(**self.env_kwargs(seed))
 
 
 ALGOS = ("rllib-ppo", "sb3-ppo")
@@ -379,19 +384,7 @@ class FieldDecisions(gym.Env):
         self.noop = scenario.combines + 1
 
     def _view(self, field_seed: int) -> GrainCartFieldEnv:
-        s = self.scenario
-        field_ = s.field()
-        return GrainCartFieldEnv(
-            field=field_,
-            combines=s.combines,
-            carts=s.carts,
-            trucks=s.trucks,
-            action_level="dispatch",
-            dispatcher=self.dispatcher,
-            yield_map=procedural_yield(field_, mean_t_ha=s.mean_t_ha, seed=field_seed),
-            control_dt=s.control_dt,
-            max_cycles=max(1, round(s.max_field_s / s.control_dt)),
-        )
+        return GrainCartFieldEnv(**self.scenario.env_kwargs(field_seed), dispatcher=self.dispatcher)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -336,10 +336,27 @@ class FleetController:
                 self.stop_s[i] += w.control_dt
         limit = 0.7 * w.vehicles.max_hitch
         for j, (v, turn) in enumerate(commands):
-            hitch = wrap_angle(w.carts[j].tr[2] - w.carts[j].ka[2])
+            hitch = self._hitch(j)
             if v > 0.0 and abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
         return commands, scales
+
+    def _hitch(self, j: int) -> float:
+        """Cart j's hitch angle, tractor heading minus cart heading [rad]."""
+        unit = self.world.carts[j]
+        return wrap_angle(unit.tr[2] - unit.ka[2])
+
+    def _clear_of_rigs(self, pts: np.ndarray, gap_m: float, skip: int | None, combines=False):
+        """Whether every point (n, 2) [m] lies more than ``gap_m`` from the tractor and cart
+        of every rig but ``skip`` (and from every combine, with ``combines``)."""
+        w = self.world
+        others = [xy for k, u in enumerate(w.carts) if k != skip for xy in (u.tr[:2], u.ka[:2])]
+        if combines:
+            others += [c.pose[:2] for c in w.combines]
+        if not others:
+            return True
+        gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
+        return bool(gaps.min() > gap_m)
 
     def _blocker(self, j: int) -> int | None:
         """The other cart whose tractor or cart stands within ``jam_m`` in front of tractor
@@ -366,22 +383,16 @@ class FleetController:
             (xk + b * math.cos(tk) - lat * math.sin(tk)).ravel(),
             (yk + b * math.sin(tk) + lat * math.cos(tk)).ravel(),
         ]
-        if not w.crop.free_points(pts).all():
-            return False
-        others = [xy for k, u in enumerate(w.carts) if k != j for xy in (u.tr[:2], u.ka[:2])]
-        others += [c.pose[:2] for c in w.combines]
-        if not others:
-            return True
-        gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
-        return bool(gaps.min() > 0.5 * cart.body_width + cfg.clearance_m + 2.0)
+        gap = 0.5 * cart.body_width + cfg.clearance_m + 2.0
+        return bool(w.crop.free_points(pts).all()) and self._clear_of_rigs(pts, gap, j, True)
 
     def _reverse(self, j: int) -> tuple[float, float]:
         """World (speed, turn) reversing cart j at ``reverse_speed_m_s``, its yaw rate
         steering the hitch angle phi back to straight: with the cart's heading rate
         v sin(phi) / L backwards, omega = v sin(phi) / L - k phi gives dphi/dt = -k phi."""
-        w, unit = self.world, self.world.carts[j]
+        w = self.world
         v = -self.config.reverse_speed_m_s
-        phi = wrap_angle(unit.tr[2] - unit.ka[2])
+        phi = self._hitch(j)
         length = w.vehicles.cart.hitch_length + w.vehicles.hitch_offset
         omega = v * math.sin(phi) / length - 2.0 * abs(v) / length * phi
         tr = w.vehicles.tractor
@@ -392,9 +403,7 @@ class FleetController:
     def _can_reverse(self, j: int) -> bool:
         """Whether cart j may reverse now: its hitch within ``reverse_hitch_rad`` of
         straight (:meth:`_reverse` steers it back) and room behind (:meth:`_room_behind`)."""
-        unit = self.world.carts[j]
-        hitch = abs(wrap_angle(unit.tr[2] - unit.ka[2]))
-        return hitch < self.config.reverse_hitch_rad and self._room_behind(j)
+        return abs(self._hitch(j)) < self.config.reverse_hitch_rad and self._room_behind(j)
 
     def _back_off(self, j: int, command: tuple[float, float]) -> tuple[float, float] | None:
         """Cart j's reversing command, or None. A cart held for ``jam_s`` by a standing cart
@@ -406,10 +415,9 @@ class FleetController:
         if unit.state in ("unloading", "departing", "dumping", "staged"):
             plan.jam_since, plan.back_from = None, None
             return None
-        straight = self._can_reverse(j)
         if plan.back_from is not None:
             moved = math.dist(unit.tr[:2], plan.back_from)
-            if moved < cfg.backoff_m and straight:
+            if moved < cfg.backoff_m and self._can_reverse(j):
                 return self._reverse(j)
             plan.back_from, plan.jam_since, plan.path, plan.goal = None, None, None, None
             return None
@@ -421,7 +429,7 @@ class FleetController:
             return None
         if plan.jam_since is None:
             plan.jam_since = now
-        if now - plan.jam_since < cfg.jam_s or not straight:
+        if now - plan.jam_since < cfg.jam_s or not self._can_reverse(j):
             return None
         mutual = k is not None and self._blocker(k) == j
         if mutual and j < k and self._can_reverse(k):
@@ -886,16 +894,8 @@ class FleetController:
         pts = np.stack([cx + radii * np.cos(a), cy + radii * np.sin(a)], axis=-1).reshape(-1, 2)
         if not self.world.crop.free_points(pts).all():
             return False
-        others = [  # the other rigs (not the one whose tractor stands at the pose)
-            xy
-            for u in self.world.carts
-            if math.dist(u.tr[:2], (x, y)) > 1.0
-            for xy in (u.tr[:2], u.ka[:2])
-        ]
-        if not others:
-            return True
-        gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
-        return bool(gaps.min() > half + 2.0)
+        own = [k for k, u in enumerate(self.world.carts) if math.dist(u.tr[:2], (x, y)) <= 1.0]
+        return self._clear_of_rigs(pts, half + 2.0, own[0] if own else None)
 
     def _approach(self, j: int, ref) -> tuple[float, float]:
         """Slow pursuit of a standing reference pose (the combine has stopped), aiming at a
