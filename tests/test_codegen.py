@@ -42,3 +42,31 @@ def test_no_compiler_falls_back_to_none(cache, monkeypatch):
     with pytest.warns(UserWarning, match="no C compiler"):
         assert codegen.compiled(_function()) is None
     assert not cache.exists() or not list(cache.glob("*.so"))
+
+
+@pytest.mark.skipif(shutil.which(codegen.CC) is None, reason=f"no C compiler {codegen.CC!r}")
+@pytest.mark.parametrize("n_fixed", [0, 2])
+def test_compiled_window_data_agree_with_the_numpy_chain(cache, n_fixed):
+    """The compiled affine maps and screening terms (PlannerConfig.codegen) are the numpy
+    chain's values at a deviation that moves every vehicle: same maths, to rounding."""
+    from graincart.field.synthetic import default_trajectory
+    from graincart.planners import formation as FM
+    from graincart.vehicles import full_scale
+
+    traj, vehicles = default_trajectory(), full_scale()
+    offset = tuple(float(v) for v in vehicles.nominal_offset())
+    s0 = float(traj.sigma(traj.t_start)[0]) + 130.0
+    samples = FM.WindowSamples.from_trajectory(traj, s0, s0 + 100.0, 40)
+    fixed = np.array([[0.3, -0.1], [-0.2, 0.05]])[:, :n_fixed]
+    numpy_cols = FM._affine_columns(samples, fixed, 5, offset)
+    compiled_cols = FM._affine_columns(samples, fixed, 5, offset, codegen=True)
+    np.testing.assert_allclose(compiled_cols, numpy_cols, rtol=1e-12, atol=1e-11)
+    x = np.random.default_rng(1).normal(scale=0.3, size=2 * (5 - n_fixed))
+    plain, fast = FM.PlannerConfig(), FM.PlannerConfig(codegen=True)
+    terms, gaps, _ = FM._evaluate_affine(numpy_cols, x, samples, vehicles, plain)
+    fast_terms, fast_gaps, _ = FM._evaluate_affine(numpy_cols, x, samples, vehicles, fast)
+    assert set(fast_terms) == {"dev_sq", *FM._G_ORDER}
+    for key, value in fast_terms.items():
+        np.testing.assert_allclose(value, terms[key], rtol=1e-12, atol=1e-12)
+    assert gaps.min() < 0  # the check covers colliding pairs
+    np.testing.assert_allclose(fast_gaps, gaps, rtol=1e-12, atol=1e-11)

@@ -597,8 +597,8 @@ class CasadiSolver:
         return xs[:-1], float(xs[-1]), status
 
 
-class _BufferedNlp:
-    """An nlpsol Function called through CasADi's buffers (``Function.buffer``): inputs and
+class _Buffered:
+    """A CasADi Function called through its buffers (``Function.buffer``): inputs and
     outputs are numpy arrays it reads and writes in place, so a call does not convert its
     thousands of parameters to and from DM (about 0.2 ms a call)."""
 
@@ -609,16 +609,14 @@ class _BufferedNlp:
         for i in range(function.n_in()):
             self.inputs[function.name_in(i)] = array = np.zeros(function.nnz_in(i))
             self._buffer.set_arg(i, memoryview(array))
-        self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
-        self.inputs["lbg"][:] = -np.inf
         self.outputs = {}
         for i in range(function.n_out()):
             self.outputs[function.name_out(i)] = array = np.zeros(function.nnz_out(i))
             self._buffer.set_res(i, memoryview(array))
 
     def __call__(self, **inputs) -> dict:
-        """Solve with ``inputs`` (arrays, raveled column-major as CasADi's) changed from the
-        last call; the outputs are this object's arrays, overwritten by the next call."""
+        """Evaluate with ``inputs`` (arrays, raveled column-major as CasADi's) changed from
+        the last call; the outputs are this object's arrays, overwritten by the next call."""
         for name, value in inputs.items():
             self.inputs[name][:] = np.ravel(value)
         self._eval()
@@ -626,6 +624,15 @@ class _BufferedNlp:
 
     def stats(self) -> dict:
         return self._buffer.stats()
+
+
+class _BufferedNlp(_Buffered):
+    """An nlpsol Function called through its buffers (:class:`_Buffered`)."""
+
+    def __init__(self, function):
+        super().__init__(function)
+        self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
+        self.inputs["lbg"][:] = -np.inf
 
 
 def _symbolic_samples(ca, n: int, length) -> tuple[WindowSamples, list]:
@@ -650,13 +657,26 @@ def _affine_width(nfree: int) -> int:
     return AFFINE_ROWS * (nfree + 1) + 4
 
 
-def _affine_columns(samples: WindowSamples, fixed: np.ndarray, n_coeffs: int, offset):
+def _affine_columns(
+    samples: WindowSamples, fixed: np.ndarray, n_coeffs: int, offset, codegen: bool = False
+):
     """(N, :func:`_affine_width`) numeric data of the NLP at each sample: the cart jet and
     the deviation are affine in the free coefficients x (:func:`_cart_jets`), each entry
     as its gradient (nfree columns) then its value at x = 0; then the combine's position
     and unit tangent (4 columns). Evaluated by :func:`_cart_jets` at x = 0 and at each
-    unit vector, so the NLP holds only the nonlinear rest of the chain."""
-    nfree = 2 * (n_coeffs - fixed.shape[1])
+    unit vector, so the NLP holds only the nonlinear rest of the chain; with ``codegen``,
+    by the same code compiled (:func:`_compiled_affine`), where a compiler is found."""
+    n, n_fixed = len(samples.tau), fixed.shape[1]
+    function = _compiled_affine(n, n_fixed, n_coeffs, tuple(offset)) if codegen else None
+    if function is not None:
+        out = function(
+            tau=samples.tau,
+            jet=_jet_columns(samples),
+            fixed=fixed if n_fixed else 0.0,
+            length=samples.length,
+        )
+        return out["columns"].reshape(n, -1).copy()
+    nfree = 2 * (n_coeffs - n_fixed)
     basis = np.vstack([np.zeros(nfree), np.eye(nfree)])[:, :, None]  # (nfree + 1, nfree, 1)
     chain = _cart_jets(_split(basis.transpose(1, 0, 2), fixed, n_coeffs), samples, offset)
     entries = [*chain["cart"][0], *chain["cart"][1], *chain["dev"]]
@@ -669,6 +689,38 @@ def _affine_columns(samples: WindowSamples, fixed: np.ndarray, n_coeffs: int, of
     cols.append(np.column_stack([samples.combine[0][0], samples.combine[1][0]]))
     cols.append(np.column_stack([e_c[0][0], e_c[1][0]]))
     return np.hstack(cols)
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_affine(n: int, n_fixed: int, n_coeffs: int, offset: tuple) -> _Buffered | None:
+    """:func:`_affine_columns` of ``n`` samples compiled (:mod:`graincart.planners.codegen`):
+    :func:`_cart_jets` of one sample in CasADi, its exact gradient and value at x = 0, mapped
+    over the samples; None where it does not compile. Inputs ``tau`` (n,), ``jet`` (n, 10)
+    (:func:`_jet_columns`), ``fixed`` (n_fixed, 2) (a then b) and ``length`` [m]."""
+    import casadi as ca
+
+    from graincart.planners.codegen import compiled
+
+    nfree = 2 * (n_coeffs - n_fixed)
+    x = ca.SX.sym("x", nfree)
+    fixed = ca.SX.sym("fixed", max(n_fixed, 1), 2)
+    length = ca.SX.sym("length")
+    samples, (tau, jet) = _symbolic_samples(ca, 1, length)
+    chain = _cart_jets(_split(x, fixed.T[:, :n_fixed], n_coeffs), samples, offset)
+    cols = []
+    for entry in [*chain["cart"][0], *chain["cart"][1], *chain["dev"]]:
+        cols += [ca.jacobian(entry, x).T, ca.substitute(entry, x, ca.DM.zeros(nfree))]
+    e_c = chain["e_c"]
+    cols += [samples.combine[0][0], samples.combine[1][0], e_c[0][0], e_c[1][0]]
+    one = ca.Function(
+        "affine_columns",
+        [tau, jet, fixed, length],
+        [ca.densify(ca.vertcat(*cols))],
+        ["tau", "jet", "fixed", "length"],
+        ["columns"],
+    )
+    function = compiled(one.map(f"affine_columns_{n}", "serial", n, [2, 3], []))
+    return None if function is None else _Buffered(function)
 
 
 def _affine_chain(affine, x) -> tuple[dict, WindowSamples]:
@@ -910,7 +962,17 @@ def _evaluate(coeffs, samples, vehicles, offset, cfg):
 def _evaluate_affine(affine, x, samples, vehicles, cfg):
     """:func:`_evaluate` for the free coefficients ``x`` from the window's
     :func:`_affine_columns` (the same values, to rounding, at a fraction of the cost: the
-    screening rounds use it, the final check :func:`_evaluate`)."""
+    screening rounds use it, the final check :func:`_evaluate`); with ``cfg.codegen``
+    and a kingpin hitch compiled (:func:`_compiled_screening`), where a compiler is found
+    (the terms then hold ``dev_sq`` and those of ``_G_ORDER``)."""
+    n = len(samples.tau)
+    if cfg.codegen and vehicles.mount == "kingpin":
+        function = _compiled_screening(vehicles, cfg.min_progress, affine.shape[1], n)
+        if function is not None:
+            out = function(affine=affine, x=x)["checks"].reshape(n, -1).copy()
+            names = ("dev_sq", *_G_ORDER)
+            terms = {key: out[:, i] for i, key in enumerate(names)}
+            return terms, out[:, len(names) :], None
     chain, combine = _affine_chain(affine, np.asarray(x, dtype=float))
     chain = _with_hitch(chain, vehicles)
     theta = None
@@ -918,6 +980,32 @@ def _evaluate_affine(affine, x, samples, vehicles, cfg):
         b = vehicles.hitch_offset
         theta = F.off_axle_headings(chain["hitch"], _sample_step(samples), b)
     return _checks(_with_tractor(chain, vehicles, theta), combine, vehicles, cfg)
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_screening(vehicles: VehicleSet, min_progress: float, width: int, n: int):
+    """:func:`_evaluate_affine` of ``n`` samples for a kingpin hitch, compiled
+    (:mod:`graincart.planners.codegen`): the terms and every circle pair's clearance [m] of
+    one sample from its row of the :func:`_affine_columns` (``width`` entries) in CasADi,
+    mapped over the samples; None where it does not compile. Output ``checks`` (n, 7 + P):
+    ``dev_sq``, the terms of ``_G_ORDER``, then the P clearances as :func:`pair_gaps`."""
+    import casadi as ca
+
+    from graincart.planners.codegen import compiled
+
+    nfree = (width - 4) // AFFINE_ROWS - 1
+    row, x = ca.SX.sym("affine", 1, width), ca.SX.sym("x", nfree)
+    chain, combine = _affine_chain(row, x)
+    chain = _with_tractor(_with_hitch(chain, vehicles), vehicles, None)
+    table = _circle_table(vehicles)[2]  # every pair as a slot, margin 0
+    slots = {key: ca.DM(table[:, i]).T for i, key in enumerate(SLOT_KEYS)}
+    terms = _terms(chain, combine, vehicles, min_progress, slots)
+    d = table[:, -1]  # d^2 - |c_i - c_j|^2 -> |c_i - c_j| - d
+    gaps = [ca.sqrt(d[k] ** 2 - t) - d[k] for k, t in enumerate(terms["collision"])]
+    out = ca.vertcat(terms["dev_sq"], *[terms[key] for key in _G_ORDER], *gaps)
+    one = ca.Function("screening", [row, x], [ca.densify(out)], ["affine", "x"], ["checks"])
+    function = compiled(one.map(f"screening_{n}", "serial", n, [1], []))
+    return None if function is None else _Buffered(function)
 
 
 def _checks(chain, samples, vehicles, cfg):
@@ -1447,7 +1535,7 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
     outgrows the slots, or a failed solve on it, falls back to every sample.
     """
     nc = config.n_coeffs
-    affine = _affine_columns(samples, fixed, nc, offset)
+    affine = _affine_columns(samples, fixed, nc, offset, config.codegen)
     terms, gaps, theta_x0 = _evaluate_affine(affine, x0, samples, vehicles, config)
     theta = theta_x0
     worst = gaps  # smallest clearance of each pair over the iterates: picks the slots
@@ -1531,6 +1619,7 @@ def _heading_drift(prob: _Problem, x, theta) -> float:
 
 
 SCREEN_SPREAD = 8  # samples spread evenly over the window in the first screened subset
+PEAK_TOL = SQP_TOL
 SCREEN_ROUNDS = 12  # screened solves before a window falls back to every sample
 
 
@@ -1548,7 +1637,7 @@ def _peaks(excess: np.ndarray, subset: np.ndarray) -> np.ndarray:
     e[subset] = -np.inf
     pad = np.full((1, e.shape[1]), -np.inf)
     prev, nxt = np.vstack([pad, e[:-1]]), np.vstack([e[1:], pad])
-    rows, cols = np.nonzero((e > SQP_TOL) & (e >= prev) & (e >= nxt))
+    rows, cols = np.nonzero((e > PEAK_TOL) & (e >= prev) & (e >= nxt))
     n = len(excess)
     left, right = np.maximum(rows - 1, 0), np.minimum(rows + 1, n - 1)
     side = np.where(excess[left, cols] >= excess[right, cols], left, right)
