@@ -250,7 +250,11 @@ def measure(
         (_, slots), nlp = max(built_nlps(solver.inner).items(), key=lambda kv: kv[0][1])
         run.instructions = {"slots": slots}
         for name in ("fg", "jac_fg", "hess_l"):
-            run.instructions[name] = nlp.get_function(f"nlp_{name}").n_instructions() / slots
+            function = nlp.get_function(f"nlp_{name}")
+            # the derivatives map one sample's SX function over the slots
+            sample = [f for f in function.find_functions() if f.class_name() == "SXFunction"]
+            count = sample[0].n_instructions() if sample else function.n_instructions() / slots
+            run.instructions[name] = count
     return run
 
 
@@ -510,8 +514,8 @@ def print_profile(rows: list[dict]) -> None:
             continue
         print(
             f"  SX instructions per sample slot (NLP of {size['slots']} slots): constraints "
-            f"{size['fg']:.0f}, their Jacobian {size['jac_fg']:.0f}, Lagrangian Hessian "
-            f"{size['hess_l']:.0f}"
+            f"{size['fg']:.0f}, constraints and Jacobian {size['jac_fg']:.0f}, Lagrangian "
+            f"Hessian {size['hess_l']:.0f}"
         )
 
 

@@ -1,11 +1,12 @@
 """CasADi functions compiled to C once and cached on disk, keyed by their generated source.
 
-The formation NLP's Lagrangian Hessian and constraint Jacobian run in CasADi's SX virtual
-machine; compiled by a C compiler they run about twice as fast (benchmarks/planner_speed.py
-``--codegen``). Compiling the NLP of one window shape takes tens of seconds, so the shared
-library is kept under :func:`cache_dir` with the SHA-256 of the C source, the compiler
-flags and the CasADi version in its name: the same problem structure (vehicles, offset,
-sample slots, fixed coefficients) compiles once per machine, not once per run. Without a
+The formation NLP's Lagrangian Hessian and constraint Jacobian, and the window's affine maps
+and screening checks, run in CasADi's virtual machines; compiled by a C compiler they run
+several times faster (benchmarks/planner_speed.py ``--codegen``). Compiling the functions
+of one window shape takes a few seconds, so the shared library is kept under
+:func:`cache_dir` with the SHA-256 of the C source, the compiler flags and the CasADi
+version in its name: the same problem structure (vehicles, offset, sample slots, fixed
+coefficients) compiles once per machine, not once per run. Without a
 compiler, or when compiling fails, :func:`compiled` returns None and the caller keeps the
 SX function.
 """

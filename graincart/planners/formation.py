@@ -100,11 +100,11 @@ class PlannerConfig:
         min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
         max_iter: SQP iteration limit.
         tol: feasibility tolerance of the final check, in constraint units.
-        codegen: CasADi only: compile the screened NLPs' Hessian and Jacobian to C,
-            cached on disk (:mod:`graincart.planners.codegen`; the first use of a problem
-            shape compiles for tens of seconds, later runs load it); the every-sample
-            fallback NLP (a 17 MB C Hessian at 100 samples, not compiled in 8 min) and a
-            machine without a compiler stay interpreted.
+        codegen: CasADi only: compile the NLPs' Hessian and Jacobian and the window's
+            affine maps and screening checks to C, cached on disk
+            (:mod:`graincart.planners.codegen`; the first use of a problem shape compiles
+            for a few seconds, later runs load it); a machine without a compiler stays
+            interpreted.
     """
 
     order: int = 4
@@ -517,11 +517,8 @@ class CasadiSolver:
             "error_on_fail": False,
         }
         nlp = {"x": x, "p": ca.vertcat(*[ca.vec(q) for q in params]), "f": z, "g": g}
-        symbols = {"affine": affine, "slot": slot}
-        if v.mount == "off_axle":
-            symbols["theta"] = (theta_at, gradient, x_at)
-        jac, hess = _structured_derivatives(ca, nlp, symbols, v, cfg, n, nfree)
-        if cfg.codegen and n <= (cfg.sample_slots or 0):  # not the every-sample fallback
+        jac, hess = _structured_derivatives(ca, nlp, v, cfg, n, nfree)
+        if cfg.codegen:
             from graincart.planners.codegen import compiled
 
             hess_c = compiled(hess)
@@ -754,74 +751,96 @@ def _chain_of(entries, combine) -> tuple[dict, WindowSamples]:
     return chain, WindowSamples(None, None, None, position)
 
 
-def _structured_derivatives(ca, nlp, symbols, vehicles, config, n: int, nfree: int):
+def _structured_derivatives(ca, nlp, vehicles, config, n: int, nfree: int):
     """The NLP's constraint Jacobian and Lagrangian Hessian (sqpmethod's ``jac_fg`` and
     ``hess_lag``, signatures as its own ``nlp_jac_fg`` and ``nlp_hess_l``) for ``nlp`` of
-    ``n`` sample slots built from ``symbols`` (its parameters ``affine``, ``slot`` and,
-    off-axle, ``theta``: the heading model).
+    ``n`` sample slots, its parameters as :meth:`CasadiSolver._build` lays them out.
 
     The constraints at sample i depend on the free coefficients x only through
     u_i = M_i x + m_i (the cart jet, the deviation and, off-axle, the heading model; M_i, m_i
     numeric, from the parameters), so the Hessian is sum_i M_i' H_u,i M_i with H_u,i the
     small Hessian of one sample's rows in u, and the Jacobian J_u,i M_i: 35 % (Hessian) and
-    18 % (Jacobian) fewer SX instructions than CasADi's own derivatives of the NLP: about as
-    fast interpreted, and compiled (:mod:`graincart.planners.codegen`) the Hessian runs 2.6
-    times faster than CasADi's own compiled one and compiles in half the time.
+    18 % (Jacobian) fewer SX instructions than CasADi's own derivatives of the NLP. One
+    sample's derivatives are one function, mapped over the slots (a loop, not the slots
+    unrolled): compiled (:mod:`graincart.planners.codegen`), its code stays in the CPU's
+    caches between sqpmethod's calls, where unrolled code of 16-24 slots ran 4-5 times
+    slower than in a tight loop (fetched from memory each call), and it compiles in
+    seconds, not minutes.
     """
     k = config.collision_slots
     off_axle = vehicles.mount == "off_axle"
-    nu = AFFINE_ROWS + off_axle
-    u, rest = ca.SX.sym("u", nu), ca.SX.sym("combine", 4)
+    width, base = nfree + 1, AFFINE_ROWS * (nfree + 1)
+    u, rest = ca.SX.sym("u", AFFINE_ROWS + off_axle), ca.SX.sym("combine", 4)
     slot_row = ca.SX.sym("slot", 1, len(SLOT_KEYS) * k)
     chain, combine = _chain_of([u[i] for i in range(AFFINE_ROWS)], [rest[i] for i in range(4)])
     chain = _with_tractor(_with_hitch(chain, vehicles), vehicles, u[-1] if off_axle else None)
     slots = {key: slot_row[:, i * k : (i + 1) * k] for i, key in enumerate(SLOT_KEYS)}
     terms = _terms(chain, combine, vehicles, config.min_progress, slots)
     rows = ca.vertcat(chain["dev_sq"], _stack_terms(terms, lambda p: ca.vertcat(*p)))
-    lam_row = ca.SX.sym("lam", rows.shape[0])
-    inputs = [u, rest, slot_row]
-    one_g = ca.Function("rows", inputs, [rows])
-    one_j = ca.Function("rows_jac", inputs, [ca.jacobian(rows, u)])
-    one_h = ca.Function("rows_hess", [*inputs, lam_row], [ca.hessian(ca.dot(lam_row, rows), u)[0]])
-    x, p = nlp["x"], nlp["p"]
-    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].shape[0])
-    affine, slot = symbols["affine"], symbols["slot"]
-    width, base = nfree + 1, AFFINE_ROWS * (nfree + 1)
     n_rows = rows.shape[0]
-    hess = ca.SX.zeros(nfree, nfree)
-    g_rows, j_rows = [None] * (n * n_rows), [None] * (n * n_rows)
-    for i in range(n):
-        m = ca.vertcat(*[affine[i, j * width : j * width + nfree] for j in range(AFFINE_ROWS)])
-        c = ca.vertcat(*[affine[i, j * width + nfree] for j in range(AFFINE_ROWS)])
-        if off_axle:
-            theta_at, gradient, x_at = symbols["theta"]
-            m = ca.vertcat(m, gradient[i, :])
-            c = ca.vertcat(c, theta_at[i] - ca.mtimes(gradient[i, :], x_at))
-        ui = ca.mtimes(m, x[:nfree]) + c
-        args = [ui, affine[i, base : base + 4].T, slot[i, :]]
-        gi, ji = one_g(*args), ca.mtimes(one_j(*args), m)
-        hess += ca.mtimes([m.T, one_h(*args, lam_g[i::n]), m])
-        for r in range(n_rows):
-            g_rows[r * n + i] = gi[r]
-            j_rows[r * n + i] = ca.horzcat(ji[r, :], -1 if r == 0 else 0)
-    g = ca.vertcat(*g_rows)
-    g[:n] -= x[-1]
-    grad_f = ca.SX.zeros(nfree + 1)
-    grad_f[-1] = 1.0
-    jac_g = ca.project(ca.vertcat(*j_rows), ca.jacobian_sparsity(nlp["g"], x))
+    lam_row = ca.SX.sym("lam", n_rows)
+    one_g = ca.Function("rows", [u, rest, slot_row], [rows])
+    one_j = ca.Function("rows_jac", [u, rest, slot_row], [ca.jacobian(rows, u)])
+    one_h = ca.Function(
+        "rows_hess", [u, rest, slot_row, lam_row], [ca.hessian(ca.dot(lam_row, rows), u)[0]]
+    )
+    # One sample's part of the NLP: x, the sample's data (its affine row; off-axle also
+    # theta_at and d theta / d x), its slot row, multipliers; off-axle x_at.
+    x = ca.SX.sym("x", nfree)
+    data = ca.SX.sym("data", base + 4 + off_axle * (1 + nfree))
+    slot_col = ca.SX.sym("slot", len(SLOT_KEYS) * k)
+    m = ca.vertcat(*[data[j * width : j * width + nfree].T for j in range(AFFINE_ROWS)])
+    c = ca.vertcat(*[data[j * width + nfree] for j in range(AFFINE_ROWS)])
+    inputs, reduce = [x, data, slot_col], [0]
+    if off_axle:  # the heading model theta_at + G (x - x_at)
+        x_at, gradient = ca.SX.sym("x_at", nfree), data[base + 5 :].T
+        m = ca.vertcat(m, gradient)
+        c = ca.vertcat(c, data[base + 4] - ca.mtimes(gradient, x_at))
+        inputs, reduce = [*inputs, x_at], [0, 3]
+    args = [ca.mtimes(m, x) + c, data[base : base + 4], slot_col.T]
+    sample_jac = ca.Function("sample_jac", inputs, [one_g(*args), ca.mtimes(one_j(*args), m)])
+    hess_i = ca.mtimes([m.T, one_h(*args, lam_row), m])
+    sample_hess = ca.Function("sample_hess", [*inputs[:3], lam_row, *inputs[3:]], [hess_i])
+    jac_map = sample_jac.map("sample_jac_map", "serial", n, reduce, [])
+    hess_map = sample_hess.map("sample_hess_map", "serial", n, [i + (i >= 3) for i in reduce], [0])
+    # The whole NLP, parameters as CasadiSolver._build lays them out (p column-major).
+    xs, p = ca.MX.sym("x", nfree + 1), ca.MX.sym("p", nlp["p"].shape[0])
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n * n_rows)
+    at = 0
+
+    def take(rows_, cols):
+        nonlocal at
+        block = ca.reshape(p[at : at + rows_ * cols], rows_, cols)
+        at += rows_ * cols
+        return block
+
+    per_sample = [take(n, base + 4).T]
+    extra = []
+    if off_axle:
+        theta_at, grad = take(n, 1).T, take(n, nfree).T
+        per_sample += [theta_at, grad]
+        extra = [take(nfree, 1)]
+    slot = take(n, len(SLOT_KEYS) * k).T
+    data_all = ca.vertcat(*per_sample)
+    g_all, j_all = jac_map(xs[:nfree], data_all, slot, *extra)
+    z_col = ca.vertcat(-ca.MX.ones(n), ca.MX.zeros((n_rows - 1) * n))
+    g = ca.vec(g_all.T) + xs[-1] * z_col  # row r of sample i at r * n + i
+    jac_x = ca.reshape(j_all.T, nfree, n * n_rows).T
+    jac_g = ca.project(ca.horzcat(jac_x, z_col), ca.jacobian_sparsity(nlp["g"], nlp["x"]))
+    grad_f = ca.vertcat(ca.MX.zeros(nfree), 1.0)
     jac = ca.Function(
         "nlp_jac_fg",
-        [x, p],
-        [x[-1], ca.densify(grad_f), ca.densify(g), jac_g],
+        [xs, p],
+        [xs[-1], grad_f, g, jac_g],
         ["x", "p"],
         ["f", "grad_f_x", "g", "jac_g_x"],
     )
-    full = ca.SX(nfree + 1, nfree + 1)
-    full[:nfree, :nfree] = ca.densify(hess)
+    lam = ca.reshape(lam_g, n, n_rows).T
+    hess = hess_map(xs[:nfree], data_all, slot, lam, *extra)
     return jac, ca.Function(
         "nlp_hess_l",
-        [x, p, lam_f, lam_g],
-        [full],
+        [xs, p, lam_f, lam_g],
+        [ca.diagcat(ca.densify(hess), ca.MX(1, 1))],
         ["x", "p", "lam_f", "lam_g"],
         ["hess_gamma_x_x"],
     )
