@@ -47,8 +47,9 @@ def test_no_compiler_falls_back_to_none(cache, monkeypatch):
 @pytest.mark.skipif(shutil.which(codegen.CC) is None, reason=f"no C compiler {codegen.CC!r}")
 @pytest.mark.parametrize("n_fixed", [0, 2])
 def test_compiled_window_data_agree_with_the_numpy_chain(cache, n_fixed):
-    """The compiled affine maps and screening terms (PlannerConfig.codegen) are the numpy
-    chain's values at a deviation that moves every vehicle: same maths, to rounding."""
+    """The compiled affine maps, screening terms and per-sample check (PlannerConfig.codegen)
+    are the numpy chain's values at a deviation that moves every vehicle: same maths, to
+    rounding."""
     from graincart.field.synthetic import default_trajectory
     from graincart.planners import formation as FM
     from graincart.vehicles import full_scale
@@ -70,3 +71,26 @@ def test_compiled_window_data_agree_with_the_numpy_chain(cache, n_fixed):
         np.testing.assert_allclose(value, terms[key], rtol=1e-12, atol=1e-12)
     assert gaps.min() < 0  # the check covers colliding pairs
     np.testing.assert_allclose(fast_gaps, gaps, rtol=1e-12, atol=1e-11)
+    coeffs = np.asarray(FM._split(x, fixed, 5))  # the whole chain from the coefficients
+    terms, gaps, _ = FM._evaluate(coeffs, samples, vehicles, offset, plain)
+    fast_terms, fast_gaps, _ = FM._evaluate(coeffs, samples, vehicles, offset, plain, True)
+    for key, value in fast_terms.items():
+        np.testing.assert_allclose(value, terms[key], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast_gaps, gaps, rtol=1e-12, atol=1e-11)
+
+
+@pytest.mark.skipif(shutil.which(codegen.CC) is None, reason=f"no C compiler {codegen.CC!r}")
+@pytest.mark.parametrize("mount", ["kingpin", "off_axle"])
+def test_compiled_plan_is_the_interpreted_plan(cache, window, window_plan, mount):
+    """PlannerConfig.codegen changes how the planner computes, not what: the same feasible
+    plan (objective and coefficients) as the interpreted solve, for both hitch mounts."""
+    from graincart.planners import formation as FM
+    from graincart.vehicles import full_scale
+
+    plain = window_plan(mount)
+    fast = FM.plan_formation(window, full_scale(mount=mount), config=FM.PlannerConfig(codegen=True))
+    assert plain.feasible and fast.feasible, [str(v) for v in fast.violations]
+    assert sorted(cache.glob("*.so"))  # it did compile
+    a, b = plain.windows[0], fast.windows[0]
+    assert b.objective == pytest.approx(a.objective, rel=1e-9)
+    np.testing.assert_allclose(b.coeffs, a.coeffs, rtol=1e-6, atol=1e-9)

@@ -696,8 +696,6 @@ def _compiled_affine(n: int, n_fixed: int, n_coeffs: int, offset: tuple) -> _Buf
     (:func:`_jet_columns`), ``fixed`` (n_fixed, 2) (a then b) and ``length`` [m]."""
     import casadi as ca
 
-    from graincart.planners.codegen import compiled
-
     nfree = 2 * (n_coeffs - n_fixed)
     x = ca.SX.sym("x", nfree)
     fixed = ca.SX.sym("fixed", max(n_fixed, 1), 2)
@@ -716,8 +714,7 @@ def _compiled_affine(n: int, n_fixed: int, n_coeffs: int, offset: tuple) -> _Buf
         ["tau", "jet", "fixed", "length"],
         ["columns"],
     )
-    function = compiled(one.map(f"affine_columns_{n}", "serial", n, [2, 3], []))
-    return None if function is None else _Buffered(function)
+    return _compiled_map(one, n, [2, 3])
 
 
 def _affine_chain(affine, x) -> tuple[dict, WindowSamples]:
@@ -971,10 +968,20 @@ def warm_start(shifted, n_fixed: int, overlap: float, n_grid: int = 50) -> np.nd
     return free.T.ravel()
 
 
-def _evaluate(coeffs, samples, vehicles, offset, cfg):
+def _evaluate(coeffs, samples, vehicles, offset, cfg, compiled: bool = False):
     """Terms of eq. 13 (no slots) and every circle pair's clearance (N, P) [m] at every
     sample, for numeric ``coeffs`` (the whole chain from the polynomials); the off-axle
-    tractor headings (None for a kingpin)."""
+    tractor headings (None for a kingpin). ``compiled``: for a kingpin hitch, the same chain
+    compiled (:func:`_compiled_check`), where a compiler is found (the terms then hold
+    ``dev_sq`` and those of ``_G_ORDER``)."""
+    if compiled and vehicles.mount == "kingpin":
+        n, nc = len(samples.tau), len(coeffs) // 2
+        function = _compiled_check(vehicles, cfg.min_progress, nc, tuple(offset), n)
+        if function is not None:
+            out = function(
+                tau=samples.tau, jet=_jet_columns(samples), coeffs=coeffs, length=samples.length
+            )
+            return _unpack_checks(out["checks"], n)
     return _checks(_formation_jets(coeffs, samples, vehicles, offset), samples, vehicles, cfg)
 
 
@@ -988,10 +995,7 @@ def _evaluate_affine(affine, x, samples, vehicles, cfg):
     if cfg.codegen and vehicles.mount == "kingpin":
         function = _compiled_screening(vehicles, cfg.min_progress, affine.shape[1], n)
         if function is not None:
-            out = function(affine=affine, x=x)["checks"].reshape(n, -1).copy()
-            names = ("dev_sq", *_G_ORDER)
-            terms = {key: out[:, i] for i, key in enumerate(names)}
-            return terms, out[:, len(names) :], None
+            return _unpack_checks(function(affine=affine, x=x)["checks"], n)
     chain, combine = _affine_chain(affine, np.asarray(x, dtype=float))
     chain = _with_hitch(chain, vehicles)
     theta = None
@@ -1004,27 +1008,64 @@ def _evaluate_affine(affine, x, samples, vehicles, cfg):
 @functools.lru_cache(maxsize=32)
 def _compiled_screening(vehicles: VehicleSet, min_progress: float, width: int, n: int):
     """:func:`_evaluate_affine` of ``n`` samples for a kingpin hitch, compiled
-    (:mod:`graincart.planners.codegen`): the terms and every circle pair's clearance [m] of
-    one sample from its row of the :func:`_affine_columns` (``width`` entries) in CasADi,
-    mapped over the samples; None where it does not compile. Output ``checks`` (n, 7 + P):
-    ``dev_sq``, the terms of ``_G_ORDER``, then the P clearances as :func:`pair_gaps`."""
+    (:mod:`graincart.planners.codegen`): :func:`_check_rows` of one sample from its row of
+    the :func:`_affine_columns` (``width`` entries), mapped over the samples; None where it
+    does not compile."""
     import casadi as ca
-
-    from graincart.planners.codegen import compiled
 
     nfree = (width - 4) // AFFINE_ROWS - 1
     row, x = ca.SX.sym("affine", 1, width), ca.SX.sym("x", nfree)
     chain, combine = _affine_chain(row, x)
+    out = _check_rows(ca, chain, combine, vehicles, min_progress)
+    one = ca.Function("screening", [row, x], [out], ["affine", "x"], ["checks"])
+    return _compiled_map(one, n, [1])
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_check(vehicles: VehicleSet, min_progress: float, n_coeffs: int, offset, n: int):
+    """:func:`_evaluate` of ``n`` samples for a kingpin hitch, compiled
+    (:mod:`graincart.planners.codegen`): :func:`_check_rows` of one sample through the
+    whole chain from the coefficients (a0..an, b0..bn) (:func:`_cart_jets` on), mapped
+    over the samples; None where it does not compile. Inputs ``tau`` (n,), ``jet`` (n, 10)
+    (:func:`_jet_columns`), ``coeffs`` and ``length`` [m]."""
+    import casadi as ca
+
+    coeffs, length = ca.SX.sym("coeffs", 2 * n_coeffs), ca.SX.sym("length")
+    samples, (tau, jet) = _symbolic_samples(ca, 1, length)
+    chain = _cart_jets([coeffs[i] for i in range(2 * n_coeffs)], samples, offset)
+    out = _check_rows(ca, chain, samples, vehicles, min_progress)
+    inputs = [tau, jet, coeffs, length]
+    one = ca.Function("check", inputs, [out], ["tau", "jet", "coeffs", "length"], ["checks"])
+    return _compiled_map(one, n, [2, 3])
+
+
+def _check_rows(ca, chain: dict, samples, vehicles: VehicleSet, min_progress: float):
+    """One sample's checks from its chain up to the cart (:func:`_cart_jets`, CasADi):
+    ``dev_sq``, the terms of ``_G_ORDER``, then every circle pair's clearance [m] as
+    :func:`pair_gaps` (:func:`_slot_terms` with every pair a slot and no margin)."""
     chain = _with_tractor(_with_hitch(chain, vehicles), vehicles, None)
-    table = _circle_table(vehicles)[2]  # every pair as a slot, margin 0
+    table = _circle_table(vehicles)[2]
     slots = {key: ca.DM(table[:, i]).T for i, key in enumerate(SLOT_KEYS)}
-    terms = _terms(chain, combine, vehicles, min_progress, slots)
+    terms = _terms(chain, samples, vehicles, min_progress, slots)
     d = table[:, -1]  # d^2 - |c_i - c_j|^2 -> |c_i - c_j| - d
     gaps = [ca.sqrt(d[k] ** 2 - t) - d[k] for k, t in enumerate(terms["collision"])]
-    out = ca.vertcat(terms["dev_sq"], *[terms[key] for key in _G_ORDER], *gaps)
-    one = ca.Function("screening", [row, x], [ca.densify(out)], ["affine", "x"], ["checks"])
-    function = compiled(one.map(f"screening_{n}", "serial", n, [1], []))
+    return ca.densify(ca.vertcat(terms["dev_sq"], *[terms[key] for key in _G_ORDER], *gaps))
+
+
+def _compiled_map(one, n: int, broadcast: list[int]) -> _Buffered | None:
+    """``one`` mapped over ``n`` samples (inputs ``broadcast`` shared), compiled; None where
+    it does not compile."""
+    from graincart.planners.codegen import compiled
+
+    function = compiled(one.map(f"{one.name()}_{n}", "serial", n, broadcast, []))
     return None if function is None else _Buffered(function)
+
+
+def _unpack_checks(out: np.ndarray, n: int):
+    """(terms, gaps, None) of :func:`_evaluate` from a compiled ``checks`` output."""
+    out = out.reshape(n, -1).copy()
+    names = ("dev_sq", *_G_ORDER)
+    return {key: out[:, i] for i, key in enumerate(names)}, out[:, len(names) :], None
 
 
 def _checks(chain, samples, vehicles, cfg):
@@ -1614,7 +1655,8 @@ def _solve_window(solver, samples, fixed, x0, vehicles, offset, config, times, r
             break
         pair_rounds += 1
     coeffs = np.asarray(_split(x, fixed, nc), dtype=float)
-    terms, gaps, theta = _evaluate(coeffs, samples, vehicles, offset, config)  # independent
+    # independent of the NLP: the whole chain from the coefficients, every circle pair
+    terms, gaps, theta = _evaluate(coeffs, samples, vehicles, offset, config, config.codegen)
     bad = _violations(terms, gaps, samples, vehicles, config, times)
     if status != "Solve_Succeeded":
         bad = [replace(v, solver_status=status) for v in bad]
@@ -1638,7 +1680,6 @@ def _heading_drift(prob: _Problem, x, theta) -> float:
 
 
 SCREEN_SPREAD = 8  # samples spread evenly over the window in the first screened subset
-PEAK_TOL = SQP_TOL
 SCREEN_ROUNDS = 12  # screened solves before a window falls back to every sample
 
 
@@ -1656,7 +1697,7 @@ def _peaks(excess: np.ndarray, subset: np.ndarray) -> np.ndarray:
     e[subset] = -np.inf
     pad = np.full((1, e.shape[1]), -np.inf)
     prev, nxt = np.vstack([pad, e[:-1]]), np.vstack([e[1:], pad])
-    rows, cols = np.nonzero((e > PEAK_TOL) & (e >= prev) & (e >= nxt))
+    rows, cols = np.nonzero((e > SQP_TOL) & (e >= prev) & (e >= nxt))
     n = len(excess)
     left, right = np.maximum(rows - 1, 0), np.minimum(rows + 1, n - 1)
     side = np.where(excess[left, cols] >= excess[right, cols], left, right)
