@@ -1695,20 +1695,31 @@ def _peaks(excess: np.ndarray, subset: np.ndarray) -> np.ndarray:
     ``SQP_TOL``, each with its larger neighbour (the continuous maximum lies between)."""
     e = excess.copy()
     e[subset] = -np.inf
-    pad = np.full((1, e.shape[1]), -np.inf)
-    prev, nxt = np.vstack([pad, e[:-1]]), np.vstack([e[1:], pad])
-    rows, cols = np.nonzero((e > SQP_TOL) & (e >= prev) & (e >= nxt))
+    peak = e > SQP_TOL
+    peak[1:] &= e[1:] >= e[:-1]
+    peak[:-1] &= e[:-1] >= e[1:]
+    rows, cols = np.nonzero(peak)
     n = len(excess)
     left, right = np.maximum(rows - 1, 0), np.minimum(rows + 1, n - 1)
     side = np.where(excess[left, cols] >= excess[right, cols], left, right)
-    return np.setdiff1d(np.concatenate([rows, side]), subset)
+    return _indices(n, [rows, side], subset)
+
+
+def _indices(n: int, parts, without=None) -> np.ndarray:
+    """The sorted distinct sample indices (< ``n``) in ``parts`` and not in ``without``."""
+    mask = np.zeros(n, dtype=bool)
+    for part in parts:
+        mask[part] = True
+    if without is not None:
+        mask[without] = False
+    return np.flatnonzero(mask)
 
 
 def _seed_samples(excess: np.ndarray) -> np.ndarray:
     """First screened subset: ``SCREEN_SPREAD`` samples spread over the window and the
     largest sample of each column of ``excess`` (at the start)."""
     spread = np.round(np.linspace(0, len(excess) - 1, SCREEN_SPREAD)).astype(int)
-    return np.unique(np.concatenate([spread, np.argmax(excess, axis=0)]))
+    return _indices(len(excess), [spread, np.argmax(excess, axis=0)])
 
 
 def _subsample(samples: WindowSamples, idx: np.ndarray) -> WindowSamples:
