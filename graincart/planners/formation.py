@@ -440,13 +440,29 @@ def _quiet_stdout():
     use, which CasADi's bindings route through ``sys.stdout``)."""
     sys.stdout.flush()
     saved = os.dup(1)
-    with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
-        os.dup2(null.fileno(), 1)
+    with contextlib.redirect_stdout(_Discard()):
+        os.dup2(_devnull_fd(), 1)
         try:
             yield
         finally:
             os.dup2(saved, 1)
             os.close(saved)
+
+
+@functools.cache
+def _devnull_fd() -> int:
+    """A descriptor of the null device, opened once for :func:`_quiet_stdout`."""
+    return os.open(os.devnull, os.O_WRONLY)
+
+
+class _Discard:
+    """A text stream that drops what is written to it."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+    def flush(self) -> None:
+        pass
 
 
 SQP_TOL = 1e-8  # sqpmethod's primal and dual tolerance; also the screening threshold
@@ -571,27 +587,41 @@ class CasadiSolver:
         solver = self.last = self._solvers[n_fixed, size]
         pad = np.minimum(np.arange(size), n - 1)  # unused slots repeat the last sample
         rows = prob.subset[pad]  # the window's samples in the slots
-        params = [prob.affine[rows].ravel(order="F")]
+        p = solver.inputs["p"]  # written in place, column-major as the NLP lays it out
+        at = _put(p, 0, prob.affine[rows])
         if self.vehicles.mount == "off_axle":
             gradient = self.heading_gradient(prob.window, prob.fixed, prob.x0, prob.theta0)
-            params += [prob.theta0[rows], gradient[rows].ravel(order="F"), prob.x0]
+            for block in (prob.theta0[rows, None], gradient[rows], prob.x0[:, None]):
+                at = _put(p, at, block)
             prob.theta_gradient = gradient
-        slot = np.column_stack([prob.slots[key] for key in SLOT_KEYS])[pad]
-        params.append(slot.ravel(order="F"))
-        rows = 1 + len(_G_ORDER) + self.config.collision_slots
-        z0 = self.vehicles.deviation_radius**2 if prob.z0 is None else prob.z0
-        lam = np.zeros((rows, size))
+        k = self.config.collision_slots
+        slot = p[at:].reshape(len(SLOT_KEYS), k, size)
+        for i, key in enumerate(SLOT_KEYS):
+            slot[i] = prob.slots[key][pad].T
+        rows = 1 + len(_G_ORDER) + k
+        x0 = solver.inputs["x0"]
+        x0[:-1] = prob.x0
+        x0[-1] = self.vehicles.deviation_radius**2 if prob.z0 is None else prob.z0
+        lam = solver.inputs["lam_g0"].reshape(rows, size)
+        lam[:] = 0.0
         if prob.lam_g0 is not None:  # collision rows start from 0: their pairs are re-picked
             m = 1 + len(_G_ORDER)
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
-        ubg = np.zeros((rows, size))
-        ubg[:, n:] = np.inf
+        ubg = solver.inputs["ubg"].reshape(rows, size)
+        ubg[:, :n], ubg[:, n:] = 0.0, np.inf
         with _quiet_stdout():
-            out = solver(x0=np.append(prob.x0, z0), p=np.concatenate(params), ubg=ubg, lam_g0=lam)
+            out = solver()
         xs = out["x"].copy()
         prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
         status = solver.stats()["return_status"]
         return xs[:-1], float(xs[-1]), status
+
+
+def _put(buffer: np.ndarray, at: int, block: np.ndarray) -> int:
+    """Write ``block`` (2-D) column-major into ``buffer`` from ``at``; the end."""
+    end = at + block.size
+    buffer[at:end].reshape(block.shape[1], block.shape[0])[:] = block.T
+    return end
 
 
 class _Buffered:
