@@ -553,7 +553,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument(
         "--codegen",
         action="store_true",
-        help="CasADi: compiled Hessian and Jacobian (PlannerConfig.codegen, cached on disk)",
+        help="CasADi: compiled derivatives and window checks (PlannerConfig.codegen, cached)",
     )
     parser.add_argument(
         "--no-warm", action="store_true", help="skip the warm-started receding windows"
