@@ -279,21 +279,7 @@ def receding_windows(
         commit_m=commit,
         codegen=codegen,
     )
-    nc = cfg.n_coeffs
-    with contextlib.redirect_stdout(sys.stderr):
-        plan = FM.plan_formation(traj, vehicles, offset=offset, config=cfg)
-    problems = []  # (samples, times, fixed, warm start)
-    for prev, win in zip(plan.windows[:-1], plan.windows[1:], strict=True):
-        span = prev.sigma1 - prev.sigma0
-        start, ratio = (win.sigma0 - prev.sigma0) / span, (win.sigma1 - win.sigma0) / span
-        shifted = np.stack(
-            [FM.shift_polynomial(prev.coeffs[i * nc : (i + 1) * nc], start, ratio) for i in (0, 1)]
-        )
-        kept = win.continuity + 1
-        samples = FM.WindowSamples.from_trajectory(traj, win.sigma0, win.sigma1, n_points)
-        times = time_of_sigma(traj, samples.sigma)
-        x0 = FM.warm_start(shifted, kept, (1.0 - start) / ratio)
-        problems.append((samples, times, shifted[:, :kept], x0))
+    problems = receding_problems(traj, vehicles, offset, cfg)
     solver = FM.SOLVERS["casadi"](vehicles, offset, cfg)
     for samples, times, fixed, x0 in problems:  # builds every NLP size needed: untimed
         for start in (x0, np.zeros_like(x0)):
@@ -311,6 +297,28 @@ def receding_windows(
             gap = max(gap, abs(objectives[0] - objectives[1]) / max(*map(abs, objectives), 1e-12))
             bar.update()
     return warm, cold, gap, failed
+
+
+def receding_problems(traj, vehicles, offset, cfg: FM.PlannerConfig) -> list[tuple]:
+    """The receding windows of ``plan_formation`` with ``cfg`` after the first: (samples,
+    sample times, fixed coefficients at the continuity the plan kept, warm start from the
+    previous window's shifted solution) each."""
+    nc = cfg.n_coeffs
+    with contextlib.redirect_stdout(sys.stderr):
+        plan = FM.plan_formation(traj, vehicles, offset=offset, config=cfg)
+    problems = []
+    for prev, win in zip(plan.windows[:-1], plan.windows[1:], strict=True):
+        span = prev.sigma1 - prev.sigma0
+        start, ratio = (win.sigma0 - prev.sigma0) / span, (win.sigma1 - win.sigma0) / span
+        shifted = np.stack(
+            [FM.shift_polynomial(prev.coeffs[i * nc : (i + 1) * nc], start, ratio) for i in (0, 1)]
+        )
+        kept = win.continuity + 1
+        samples = FM.WindowSamples.from_trajectory(traj, win.sigma0, win.sigma1, cfg.n_points)
+        times = time_of_sigma(traj, samples.sigma)
+        x0 = FM.warm_start(shifted, kept, (1.0 - start) / ratio)
+        problems.append((samples, times, shifted[:, :kept], x0))
+    return problems
 
 
 def objective_gap(a: Run, b: Run, windows) -> float:
