@@ -208,6 +208,9 @@ class TrackTable:
         self.theta = np.unwrap(np.asarray(trajectory.heading(inside), float)).tolist()
         self._last = n - 1
         self._vx, self._vy = (float(v) for v in vel_end)
+        # each sample's pose and its step to the next (the floats x[i + 1] - x[i]): one lookup
+        dx, dy, dth = (np.diff(v).tolist() for v in (self.x, self.y, self.theta))
+        self._rows = list(zip(self.x, dx, self.y, dy, self.theta, dth, strict=False))
 
     def pose(self, tau: float) -> tuple[float, float, float]:
         """(x, y, heading) at track time ``tau`` [m, m, rad]."""
@@ -220,12 +223,8 @@ class TrackTable:
         if i < 0:
             i = 0
         f = u - i
-        x, y, th = self.x, self.y, self.theta
-        return (
-            x[i] + f * (x[i + 1] - x[i]),
-            y[i] + f * (y[i + 1] - y[i]),
-            th[i] + f * (th[i + 1] - th[i]),
-        )
+        x, dx, y, dy, th, dth = self._rows[i]
+        return x + f * dx, y + f * dy, th + f * dth
 
 
 def check_trajectory(vehicles: VehicleSet, trajectory, spacing_s: float = 0.1) -> None:
@@ -308,6 +307,8 @@ def _gap(points, c, s, tx, ty, box, best: float) -> float:
     for px, py in points:
         ex = abs(c * px - s * py + tx - cx) - hx
         ey = abs(s * px + c * py + ty - cy) - hy
+        if ex >= best or ey >= best:
+            continue  # its distance is at least the larger of the two
         if ex > 0.0:
             d = math.hypot(ex, ey) if ey > 0.0 else ex
         elif ey > 0.0:
@@ -325,18 +326,31 @@ class _Clearance:
     Each rectangle is axis-aligned in its own body frame, and the gap between two convex
     polygons is attained at a vertex of one of them: each pair's corners are tested
     against the other's rectangle in that one's frame. Pairs are taken nearest first by a
-    lower bound (centre to rectangle minus the half diagonal) and skipped once it exceeds
-    the best gap. Overlaps give minus the deepest corner's penetration.
+    lower bound (centre to rectangle minus the half diagonal; equal bounds in a fixed
+    order) and skipped once it exceeds the best gap. Overlaps give minus the deepest
+    corner's penetration.
     """
 
     def __init__(self, vehicles: VehicleSet):
         co = vehicles.combine.outline()
-        self._fixed = tuple(
-            (tuple(map(tuple, r.tolist())), _box(r)) for r in (co["body"], co["header"])
-        )
-        self._moving = tuple(
-            (tuple(map(tuple, r.tolist())), _box(r), math.hypot(*_box(r)[2:]))
+        fixed = [(tuple(map(tuple, r.tolist())), _box(r)) for r in (co["body"], co["header"])]
+        moving = [
+            (tuple(map(tuple, r.tolist())), _box(r))
             for r in (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
+        ]
+        order = sorted(
+            (m[0], f[1], i, k) for i, m in enumerate(moving) for k, f in enumerate(fixed)
+        )
+        rank = {(i, k): r for r, (*_, i, k) in enumerate(order)}
+        # per moving rectangle: corners, box, half diagonal, (fixed corners, box, rank) each
+        self._moving = tuple(
+            (
+                corners,
+                box,
+                math.hypot(*box[2:]),
+                tuple((*f, rank[i, k]) for k, f in enumerate(fixed)),
+            )
+            for i, (corners, box) in enumerate(moving)
         )
 
     def __call__(self, combine, tractor, cart) -> float:
@@ -344,22 +358,24 @@ class _Clearance:
         xc, yc, tc = combine
         cc, sc = math.cos(tc), math.sin(tc)
         pairs = []
-        for (x, y, t), (corners, box, radius) in zip((tractor, cart), self._moving, strict=True):
+        for (x, y, t), (corners, box, radius, fixed) in zip(
+            (tractor, cart), self._moving, strict=True
+        ):
             c, s = math.cos(t), math.sin(t)
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
             tx, ty = cc * dx + sc * dy, cc * dy - sc * dx  # its origin in the combine frame
             mx = cr * box[0] - sr * box[1] + tx
             my = sr * box[0] + cr * box[1] + ty
-            for f_corners, f_box in self._fixed:
+            frame = (corners, cr, sr, tx, ty, c, s, dx, dy, box)
+            for f_corners, f_box, rank in fixed:
                 ex = abs(mx - f_box[0]) - f_box[2]
                 ey = abs(my - f_box[1]) - f_box[3]
                 bound = math.hypot(ex if ex > 0.0 else 0.0, ey if ey > 0.0 else 0.0) - radius
-                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box))
-        # Nearest first; the minimum does not depend on the order among equal bounds.
+                pairs.append((bound, rank, frame, f_box, f_corners))
         pairs.sort()
         best = math.inf
-        for bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box in pairs:
+        for bound, _, (corners, cr, sr, tx, ty, c, s, dx, dy, box), f_box, f_corners in pairs:
             if bound >= best:
                 break
             best = _gap(corners, cr, sr, tx, ty, f_box, best)
