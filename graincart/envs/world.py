@@ -60,6 +60,13 @@ from pymunk._chipmunk_cffi import lib as _lib  # the body setters without pymunk
 
 from graincart.vehicles import VehicleSet, check_offset
 
+# chipmunk's functions looked up once (an attribute of the cffi lib is a dict lookup a call)
+_space_step = _lib.cpSpaceStep
+_get_position, _get_velocity = _lib.cpBodyGetPosition, _lib.cpBodyGetVelocity
+_get_angle, _get_spin = _lib.cpBodyGetAngle, _lib.cpBodyGetAngularVelocity
+_set_position, _set_velocity = _lib.cpBodySetPosition, _lib.cpBodySetVelocity
+_set_angle, _set_spin = _lib.cpBodySetAngle, _lib.cpBodySetAngularVelocity
+
 GRAVITY = 9.81
 """Gravitational acceleration [m/s^2] (normal loads only: the plane is horizontal)."""
 MU_LATERAL = 0.8
@@ -648,6 +655,7 @@ class World:
         self._turn_limit = tr.max_steer if self._car else tr.max_yaw_rate
         self._dv_max = tr.max_accel * self.h
         self._bcx = cart.bin_center_x
+        self._half_bin_l, self._half_bin_w = 0.5 * cart.bin_length, 0.5 * cart.bin_width
         self._space: pymunk.Space | None = None
         self.tau = self.track.t_start
         for i in sorted({s for s in self.cart_starts if isinstance(s, int)}):
@@ -887,7 +895,7 @@ class World:
         """
         if self._space is None:
             raise RuntimeError("World.step() called before World.reset()")
-        command = (max(speed, 0.0), turn)  # forward only (the fleet's tractors may reverse)
+        command = (0.0 if speed < 0.0 else speed, turn)  # forward only (max(speed, 0.0))
         self.step_fleet([command] * len(self.carts), [speed_scale] * len(self.combines))
 
     def step_fleet(self, commands, speed_scales) -> None:
@@ -908,7 +916,8 @@ class World:
                 raise ValueError(
                     f"World.step: speed and turn must be finite, got speed={speed}, turn={turn}"
                 )
-            command = (min(max(speed, -v_back), v_max), _clip(turn, limit))
+            speed = -v_back if speed < -v_back else speed  # min(max(speed, -v_back), v_max)
+            command = (v_max if speed > v_max else speed, _clip(turn, limit))
             if self.delay_steps:
                 unit.queue.append(command)
                 command = unit.queue.popleft()
@@ -931,7 +940,7 @@ class World:
         h, field = self.h, self.crop is not None
         # Space.step without its wrapper: the world adds and removes nothing during a step
         # and registers no post-step callbacks (what the wrapper handles around this call).
-        step, space = _lib.cpSpaceStep, self._space._space
+        step, space = _space_step, self._space._space
         combines, carts, grain = self.combines, self.carts, self._grain
         place, drive, trucks = self._place_combine, self._drive, self.trucks
         cap = self.vehicles.combine.tank_capacity_kg
@@ -954,13 +963,12 @@ class World:
             for unit in carts:
                 drive(unit, *unit.command)
             step(space, h)
-            for unit in combines:
-                unit.pose = unit.next_pose
-                unit.tau += unit.dtau
             for unit in carts:
                 unit.tr, unit.ka = _read(unit.cp_tractor), _read(unit.cp_cart)
             self.time_s += h
             for unit in combines:
+                unit.pose = unit.next_pose
+                unit.tau += unit.dtau
                 grain(unit, 0.0 if field else unit.distance, unit.dtau)
             if trucks:
                 self._dump()
@@ -1022,12 +1030,13 @@ class World:
         x0, y0, t0 = unit.pose
         x1, y1, t1 = pose = unit.track.pose(unit.tau + dtau)
         b, h = unit.cp, self.h
-        _lib.cpBodySetAngle(b, t0)
-        _lib.cpBodySetPosition(b, (x0, y0))
-        vx, vy, w = unit.vel = ((x1 - x0) / h, (y1 - y0) / h, (t1 - t0) / h)
-        _lib.cpBodySetVelocity(b, (vx, vy))
-        _lib.cpBodySetAngularVelocity(b, w)
-        return math.hypot(x1 - x0, y1 - y0), pose
+        _set_angle(b, t0)
+        _set_position(b, (x0, y0))
+        dx, dy = x1 - x0, y1 - y0
+        vx, vy, w = unit.vel = (dx / h, dy / h, (t1 - t0) / h)
+        _set_velocity(b, (vx, vy))
+        _set_spin(b, w)
+        return math.hypot(dx, dy), pose
 
     def _drive(self, unit: _Cart, v_cmd: float, turn: float) -> None:
         """Drive and tyre impulses on a tractor and its cart (see the module docstring).
@@ -1037,40 +1046,52 @@ class World:
         sliding, the wheels push for the speed and the yaw rate about the axle, and the
         axle stops sliding again, so that it is the pivot of that yaw.
         """
-        tr, cg = self.vehicles.tractor, self._cg
+        cg, car = self._cg, self._car
         _, _, th, vx, vy, w = unit.tr
         c, s = math.cos(th), math.sin(th)
         inv_m, inv_i, j_rear = self._inv_m_t, self._inv_i_t, unit.j_rear
-        rx, ry = -cg * c, -cg * s
-        if not self._car:
-            vx, vy, w = _cancel(vx, vy, w, rx, ry, -s, c, inv_m, inv_i, j_rear)
-        jx = unit.m_drive * _clip(v_cmd - (vx * c + vy * s), self._dv_max)
-        if self._car:
-            jx = _clip(jx, unit.j_wheel)
+        rx, ry, ns = -cg * c, -cg * s, -s
+        if not car:
+            vx, vy, w = _cancel(vx, vy, w, rx, ry, ns, c, inv_m, inv_i, j_rear)
+        jx, dv_max = v_cmd - (vx * c + vy * s), self._dv_max
+        jx = unit.m_drive * (dv_max if jx > dv_max else -dv_max if jx < -dv_max else jx)
+        j_wheel = unit.j_wheel
+        if car:
+            jx = j_wheel if jx > j_wheel else -j_wheel if jx < -j_wheel else jx
         else:
-            jw = self._i_axle_t * (turn - w) / tr.track
-            left = _clip(0.5 * jx - jw, unit.j_wheel)
-            right = _clip(0.5 * jx + jw, unit.j_wheel)
+            track = self.vehicles.tractor.track
+            jw = self._i_axle_t * (turn - w) / track
+            left = _clip(0.5 * jx - jw, j_wheel)
+            right = _clip(0.5 * jx + jw, j_wheel)
             jx = left + right
-            w += (right - left) * 0.5 * tr.track * inv_i
+            w += (right - left) * 0.5 * track * inv_i
         vx += jx * c * inv_m
         vy += jx * s * inv_m
-        if self._car:
+        if car:
             fx, fy = self._front_arm * c, self._front_arm * s
             nx, ny = -math.sin(th + turn), math.cos(th + turn)
+            j_front = unit.j_front
+            # _cancel on the rear and the front axle, its lever arms and denominators (the
+            # same every pass) computed once: the hottest loop of a step
+            rn_r, rn_f = rx * c - ry * ns, fx * ny - fy * nx
+            k_r, k_f = inv_m + rn_r * rn_r * inv_i, inv_m + rn_f * rn_f * inv_i
             for _ in range(FRICTION_PASSES):
-                vx, vy, w = _cancel(vx, vy, w, rx, ry, -s, c, inv_m, inv_i, j_rear)
-                vx, vy, w = _cancel(vx, vy, w, fx, fy, nx, ny, inv_m, inv_i, unit.j_front)
+                j = -((vx - w * ry) * ns + (vy + w * rx) * c) / k_r
+                j = j_rear if j > j_rear else -j_rear if j < -j_rear else j
+                vx, vy, w = vx + j * ns * inv_m, vy + j * c * inv_m, w + rn_r * j * inv_i
+                j = -((vx - w * fy) * nx + (vy + w * fx) * ny) / k_f
+                j = j_front if j > j_front else -j_front if j < -j_front else j
+                vx, vy, w = vx + j * nx * inv_m, vy + j * ny * inv_m, w + rn_f * j * inv_i
         else:
-            vx, vy, w = _cancel(vx, vy, w, rx, ry, -s, c, inv_m, inv_i, j_rear)
-        _lib.cpBodySetVelocity(unit.cp_tractor, (vx, vy))
-        _lib.cpBodySetAngularVelocity(unit.cp_tractor, w)
+            vx, vy, w = _cancel(vx, vy, w, rx, ry, ns, c, inv_m, inv_i, j_rear)
+        _set_velocity(unit.cp_tractor, (vx, vy))
+        _set_spin(unit.cp_tractor, w)
 
         _, _, th, vx, vy, w = unit.ka
         c, s, b = math.cos(th), math.sin(th), -self._bcx
         vx, vy, w = _cancel(vx, vy, w, b * c, b * s, -s, c, unit.inv_m, unit.inv_i, unit.j_cart)
-        _lib.cpBodySetVelocity(unit.cp_cart, (vx, vy))
-        _lib.cpBodySetAngularVelocity(unit.cp_cart, w)
+        _set_velocity(unit.cp_cart, (vx, vy))
+        _set_spin(unit.cp_cart, w)
 
     def _grain(self, unit: _Combine, distance: float, dtau: float) -> None:
         """Harvest into a combine's tank (by distance, without a crop grid), then run its
@@ -1082,7 +1103,8 @@ class World:
                 harvest = self.grain_yield_kg_m2 * combine.header_width * distance
             else:
                 harvest = (rate(unit.tau) if callable(rate) else rate) * dtau
-            intake = min(harvest, combine.tank_capacity_kg - unit.tank_kg)
+            room = combine.tank_capacity_kg - unit.tank_kg
+            intake = room if room < harvest else harvest  # min(harvest, room)
             if intake > 0.0:
                 unit.tank_kg += intake
                 unit.harvested_kg += intake
@@ -1105,10 +1127,14 @@ class World:
             return
         if unit.auger != "running":
             return
-        q = min(combine.unload_rate_kg_s * self.h, unit.tank_kg)
+        q, tank = combine.unload_rate_kg_s * self.h, unit.tank_kg
+        if tank < q:
+            q = tank
         target = self._cart_under_spout(unit)
         if target is not None:
-            q = min(q, cart.capacity_kg - target.cart_kg)
+            room = cart.capacity_kg - target.cart_kg
+            if room < q:
+                q = room
             target.cart_kg += q
             unit.transferred_kg += q
         else:
@@ -1193,10 +1219,9 @@ class World:
     # ------------------------------------------------------------------ readouts
     def _cart_under_spout(self, unit: _Combine) -> _Cart | None:
         """The cart whose bin rectangle is under a combine's spout, if any."""
-        cart = self.vehicles.cart
         c = self.vehicles.combine
         sx, sy = _to_world(*unit.pose, c.spout_x, c.spout_y)
-        bcx, half_l, half_w = self._bcx, 0.5 * cart.bin_length, 0.5 * cart.bin_width
+        bcx, half_l, half_w = self._bcx, self._half_bin_l, self._half_bin_w
         for target in self.carts:
             xk, yk, th = target.ka[:3]
             ck, sk = math.cos(th), math.sin(th)
@@ -1207,28 +1232,31 @@ class World:
 
     def _measure(self) -> None:
         """Clearances and GNSS fixes after a control step."""
-        gaps = []
+        gaps, fix = [], []
         open_by_unit = self._contacts.open_by_unit
         far = len(self.combines) * len(self.carts) > 1  # the single pair is always measured
-        clearance = self._clearance
+        clearance, least = self._clearance, None
         for unit in self.combines:
             pose, row = unit.pose, []
             for j, target in enumerate(self.carts):
                 tr = target.tr
-                if far:
-                    d = math.hypot(pose[0] - tr[0], pose[1] - tr[1])
-                    if d > FAR_PAIR_M:
-                        row.append(d - FAR_PAIR_M / 2.0)  # a lower bound on the gap
-                        continue
-                gap = clearance(pose, tr[:3], target.ka[:3])
-                row.append(min(gap, 0.0) if open_by_unit[j] > 0 else gap)
+                if far and (d := math.hypot(pose[0] - tr[0], pose[1] - tr[1])) > FAR_PAIR_M:
+                    gap = d - FAR_PAIR_M / 2.0  # a lower bound on the gap
+                else:
+                    gap = clearance(pose, tr[:3], target.ka[:3])
+                    if open_by_unit[j] > 0 and gap > 0.0:
+                        gap = 0.0
+                row.append(gap)
+                if least is None or gap < least:  # min over the rows, without the builtin
+                    least = gap
             gaps.append(row)
+            fix += pose[:2]
         self.gaps = gaps
-        self.min_clearance_m = min(map(min, gaps))
-        if self._contacts.open > 0:
-            self.min_clearance_m = min(self.min_clearance_m, 0.0)
-        fix = [x for u in self.combines for x in u.pose[:2]]
-        fix += [x for u in self.carts for x in u.tr[:2]]
+        self.min_clearance_m = least
+        if self._contacts.open > 0 and least > 0.0:
+            self.min_clearance_m = 0.0
+        for unit in self.carts:
+            fix += unit.tr[:2]
         if self.gnss_noise > 0.0:
             fix = (np.asarray(fix) + self.rng.normal(0.0, self.gnss_noise, len(fix))).tolist()
         self._gnss = tuple(fix)
@@ -1265,9 +1293,14 @@ class World:
         xk, yk, tk = target.ka[:3]
         c = self.vehicles.combine
         sx, sy = _to_world(xc, yc, tc, c.spout_x, c.spout_y)
-        bx, by = xk + self._bcx * math.cos(tk), yk + self._bcx * math.sin(tk)
-        n = len(self.combines)
-        gnss = self._gnss
+        ck, sk = math.cos(tk), math.sin(tk)
+        bx, by = xk + self._bcx * ck, yk + self._bcx * sk
+        dx, dy = sx - bx, sy - by
+        inside = (  # the spout over the bin rectangle
+            abs(ck * dx + sk * dy) <= self._half_bin_l
+            and abs(ck * dy - sk * dx) <= self._half_bin_w
+        )
+        gnss, i, k = self._gnss, 2 * combine, 2 * (len(self.combines) + cart)
         return WorldState(  # positional (keywords cost 3 us)
             self.time_s,  # time_s
             unit.tau,  # tau
@@ -1291,8 +1324,8 @@ class World:
             sy,  # spout_y
             bx,  # bin_x
             by,  # bin_y
-            math.hypot(sx - bx, sy - by),  # spout_to_cart_m
-            self._spout_over(sx, sy, target),  # spout_inside
+            math.hypot(dx, dy),  # spout_to_cart_m
+            inside,  # spout_inside
             self._discharging(unit),  # unloading
             unit.harvested_kg,  # harvested_kg
             unit.tank_kg,  # tank_kg
@@ -1302,21 +1335,7 @@ class World:
             self._contacts.begins,  # collisions
             self.gaps[combine][cart],  # min_clearance_m
             unit.tau >= unit.track.t_end - 1e-9,  # track_done
-            (
-                *gnss[2 * combine : 2 * combine + 2],
-                *gnss[2 * (n + cart) : 2 * (n + cart) + 2],
-            ),  # gnss
-        )
-
-    def _spout_over(self, sx: float, sy: float, target: _Cart) -> bool:
-        """Whether the point (sx, sy) is over a cart's bin rectangle."""
-        cart = self.vehicles.cart
-        xk, yk, th = target.ka[:3]
-        c, s = math.cos(th), math.sin(th)
-        dx, dy = sx - (xk + self._bcx * c), sy - (yk + self._bcx * s)
-        return (
-            abs(c * dx + s * dy) <= 0.5 * cart.bin_length
-            and abs(c * dy - s * dx) <= 0.5 * cart.bin_width
+            (gnss[i], gnss[i + 1], gnss[k], gnss[k + 1]),  # gnss
         )
 
 
@@ -1350,8 +1369,8 @@ def _check_starts(cart_starts, n_combines: int) -> tuple:
 def _read(body) -> tuple[float, float, float, float, float, float]:
     """(x, y, theta, vx, vy, omega) of a body (its chipmunk pointer): origin, angle,
     centre-of-gravity velocity."""
-    p, v = _lib.cpBodyGetPosition(body), _lib.cpBodyGetVelocity(body)
-    return p.x, p.y, _lib.cpBodyGetAngle(body), v.x, v.y, _lib.cpBodyGetAngularVelocity(body)
+    p, v = _get_position(body), _get_velocity(body)
+    return p.x, p.y, _get_angle(body), v.x, v.y, _get_spin(body)
 
 
 def _to_world(x: float, y: float, theta: float, bx: float, by: float) -> tuple[float, float]:
