@@ -530,17 +530,21 @@ class FormationTask:
             ky,
         )
 
-    def _preview(self, theta: float, out: list[float]) -> None:
+    def _preview(self, c: float, sn: float, out: list[float]) -> None:
         """Append to ``out`` the combine positions ahead (track time ``k * preview_dt *
-        speed_scale``) minus its current one, in a frame at ``theta``, normalised."""
+        speed_scale``) minus its current one, in a frame at the heading of cosine ``c`` and
+        sine ``sn``, normalised."""
         s = self.state
-        pose, k = self.world.track.pose, self._preview_scale
-        c, sn = math.cos(theta), math.sin(theta)
-        tau, rate, xc, yc = s.tau, s.speed_scale, s.combine_x, s.combine_y
-        for dt in self._preview_dt:
-            x, y, _ = pose(tau + dt * rate)
-            x, y = x - xc, y - yc
-            out += ((c * x + sn * y) * k, (c * y - sn * x) * k)
+        self.world.track.ahead(
+            s.tau,
+            self._preview_dt,
+            s.speed_scale,
+            (s.combine_x, s.combine_y),
+            c,
+            sn,
+            self._preview_scale,
+            out,
+        )
 
     def _grain(self) -> list[float]:
         s, v = self.state, self.vehicles
@@ -554,25 +558,26 @@ class FormationTask:
         """The tractor's observation (table in ``GrainCartEnv``), clipped to [-1, 1]."""
         s, tr = self.state, self.vehicles.tractor
         th = s.tractor_theta
-        ex, ey = _to_frame(*self._observed()[:2], th)
+        c, sn = math.cos(th), math.sin(th)
+        ox, oy = self._observed()[:2]
         xc, yc, xt, yt = s.gnss
-        rx, ry = _to_frame(xc - xt, yc - yt, th)
+        rx, ry = xc - xt, yc - yt
         rel = s.combine_theta - th
         k, p = self._spout_scale, self._pos_scale
-        values = [
-            ex * k,
-            ey * k,
+        values = [  # vectors in the tractor frame (_to_frame, inlined)
+            (c * ox + sn * oy) * k,
+            (c * oy - sn * ox) * k,
             s.hitch_rad / JACKKNIFE_RAD,
             s.tractor_v / tr.max_speed,
             s.tractor_omega / tr.max_yaw_rate,
             s.combine_speed / tr.max_speed,
             s.combine_yaw_rate / tr.max_yaw_rate,
-            rx * p,
-            ry * p,
+            (c * rx + sn * ry) * p,
+            (c * ry - sn * rx) * p,
             math.sin(rel),
             math.cos(rel),
         ]
-        self._preview(th, values)
+        self._preview(c, sn, values)
         values += self._grain()
         values += self.action
         obs = np.array(values, dtype=np.float32)
@@ -608,7 +613,7 @@ class FormationTask:
             s.min_clearance_m * p,
             (s.tau - track.t_start) / (track.t_end - track.t_start),
         ]
-        self._preview(th, values)
+        self._preview(math.cos(th), math.sin(th), values)
         values += self._grain()
         obs = np.array(values, dtype=np.float32)
         return _clip_unit(obs)

@@ -233,6 +233,28 @@ class TrackTable:
         x, dx, y, dy, th, dth = self._rows[i]
         return x + f * dx, y + f * dy, th + f * dth
 
+    def ahead(self, tau: float, dts, rate: float, origin, c: float, s: float, scale: float, out):
+        """Append to ``out`` each position at track time ``tau + dt * rate`` (``dt`` in
+        ``dts``) minus ``origin`` (x, y), in a frame at the heading of cosine ``c`` and sine
+        ``s``, times ``scale``: x, y each. The positions are :meth:`pose`'s, inlined (an
+        observation's preview: five a step)."""
+        t0, h, last, rows = self.t_start, self.h, self._last, self._rows
+        xc, yc = origin
+        for dt in dts:
+            t = tau + dt * rate
+            u = (t - t0) / h
+            i = int(u)
+            if i >= last:
+                x, y, _ = self.pose(t)
+            else:
+                if i < 0:
+                    i = 0
+                f = u - i
+                x, dx, y, dy, _, _ = rows[i]
+                x, y = x + f * dx, y + f * dy
+            x, y = x - xc, y - yc
+            out += ((c * x + s * y) * scale, (c * y - s * x) * scale)
+
 
 def check_trajectory(vehicles: VehicleSet, trajectory, spacing_s: float = 0.1) -> None:
     """Raise :class:`WorldError` where the track (sampled every ``spacing_s`` or finer) is
