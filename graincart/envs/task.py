@@ -117,7 +117,7 @@ def checked_action(action, size: int, name: str = "action") -> list[float]:
         values = a.tolist()
     if not all(map(math.isfinite, values)):
         raise ValueError(f"{name} must be finite, got {values}")
-    return [min(max(x, -1.0), 1.0) for x in values]
+    return [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in values]  # min(max(x, -1), 1)
 
 
 def weighted(weights: dict[str, float], terms: dict[str, float]) -> float:
@@ -389,6 +389,7 @@ class FormationTask:
         self._preview_scale = 1.0 / (MAX_SPEED_FACTOR * c.max_speed * max(k, 1) * dt)
         self._grain_step = c.unload_rate_kg_s * scenario.control_dt
         self._margin = 0.5 * v.deviation_radius
+        self._hitch = (cart.hitch_length, v.hitch_offset)  # [m]: the cart from the tractor
         self.state: WorldState | None = None
         self._renderer = None
 
@@ -485,7 +486,8 @@ class FormationTask:
 
     def _update_metrics(self) -> None:
         s, m = self.state, self._m
-        err = math.hypot(*self._cart_error)
+        ex, ey = self._cart_error
+        err = math.hypot(ex, ey)
         m["steps"] += 1
         m["inside"] += s.spout_inside
         m["unloading"] += s.unloading
@@ -519,7 +521,7 @@ class FormationTask:
         xc, yc, xt, yt = s.gnss
         ct, st = math.cos(s.tractor_theta), math.sin(s.tractor_theta)
         ck, sk = math.cos(s.cart_theta), math.sin(s.cart_theta)
-        l, b, bin_x = v.cart.hitch_length, v.hitch_offset, self.aim_x()
+        (l, b), bin_x = self._hitch, self.aim_x()
         kx, ky = xt - b * ct - l * ck - xc, yt - b * st - l * sk - yc
         cc, sc = math.cos(s.combine_theta), math.sin(s.combine_theta)
         spout_x, spout_y = v.combine.spout_x, v.combine.spout_y
@@ -630,14 +632,17 @@ class FormationTask:
         normalised action, / 4; violation: 1 if the steering or hitch limit is exceeded.
         """
         s = self.state
+        # max(f, 0.0) and min(max(g, 0.0), 1.0) as comparisons (the builtins cost more)
+        f = 1.0 - self.aim_distance() * self._spout_scale
+        g = 1.0 - s.min_clearance_m / self._margin
         return {
-            "formation": max(1.0 - self.aim_distance() * self._spout_scale, 0.0),
+            "formation": 0.0 if f < 0.0 else f,
             "inside": float(s.spout_inside),
             "transfer": self._transfer,
             "spill": self._spill,
             "collision": float(self._new_contact),
             "jackknife": float(self.end_reason == "jackknife"),
-            "clearance": min(max(1.0 - s.min_clearance_m / self._margin, 0.0), 1.0),
+            "clearance": 0.0 if g < 0.0 else 1.0 if g > 1.0 else g,
             "control_effort": self._delta_action,
             "violation": float(self.steer_violation or self.hitch_violation),
         }
@@ -683,7 +688,7 @@ class FormationTask:
         None until grain has moved or the auger has run; with the :data:`CYCLE_METRICS`
         (``cycle``: already computed this step)."""
         s, m = self.state, self._m
-        n = max(m["steps"], 1)
+        n = m["steps"] or 1  # max(steps, 1)
         moved = s.transferred_kg + s.spilled_kg
         return {
             "steps": m["steps"],
