@@ -336,8 +336,6 @@ def _gap(points, c, s, tx, ty, box, best: float) -> float:
     for px, py in points:
         ex = abs(c * px - s * py + tx - cx) - hx
         ey = abs(s * px + c * py + ty - cy) - hy
-        if ex >= best or ey >= best:
-            continue  # its distance is at least the larger of the two
         if ex > 0.0:
             d = math.hypot(ex, ey) if ey > 0.0 else ex
         elif ey > 0.0:
@@ -355,31 +353,18 @@ class _Clearance:
     Each rectangle is axis-aligned in its own body frame, and the gap between two convex
     polygons is attained at a vertex of one of them: each pair's corners are tested
     against the other's rectangle in that one's frame. Pairs are taken nearest first by a
-    lower bound (centre to rectangle minus the half diagonal; equal bounds in a fixed
-    order) and skipped once it exceeds the best gap. Overlaps give minus the deepest
-    corner's penetration.
+    lower bound (centre to rectangle minus the half diagonal) and skipped once it exceeds
+    the best gap. Overlaps give minus the deepest corner's penetration.
     """
 
     def __init__(self, vehicles: VehicleSet):
         co = vehicles.combine.outline()
-        fixed = [(tuple(map(tuple, r.tolist())), _box(r)) for r in (co["body"], co["header"])]
-        moving = [
-            (tuple(map(tuple, r.tolist())), _box(r))
-            for r in (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
-        ]
-        order = sorted(
-            (m[0], f[1], i, k) for i, m in enumerate(moving) for k, f in enumerate(fixed)
+        self._fixed = tuple(
+            (tuple(map(tuple, r.tolist())), _box(r)) for r in (co["body"], co["header"])
         )
-        rank = {(i, k): r for r, (*_, i, k) in enumerate(order)}
-        # per moving rectangle: corners, box, half diagonal, (fixed corners, box, rank) each
         self._moving = tuple(
-            (
-                corners,
-                box,
-                math.hypot(*box[2:]),
-                tuple((*f, rank[i, k]) for k, f in enumerate(fixed)),
-            )
-            for i, (corners, box) in enumerate(moving)
+            (tuple(map(tuple, r.tolist())), _box(r), math.hypot(*_box(r)[2:]))
+            for r in (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
         )
 
     def __call__(self, combine, tractor, cart) -> float:
@@ -387,24 +372,22 @@ class _Clearance:
         xc, yc, tc = combine
         cc, sc = math.cos(tc), math.sin(tc)
         pairs = []
-        for (x, y, t), (corners, box, radius, fixed) in zip(
-            (tractor, cart), self._moving, strict=True
-        ):
+        for (x, y, t), (corners, box, radius) in zip((tractor, cart), self._moving, strict=True):
             c, s = math.cos(t), math.sin(t)
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
             tx, ty = cc * dx + sc * dy, cc * dy - sc * dx  # its origin in the combine frame
             mx = cr * box[0] - sr * box[1] + tx
             my = sr * box[0] + cr * box[1] + ty
-            frame = (corners, cr, sr, tx, ty, c, s, dx, dy, box)
-            for f_corners, f_box, rank in fixed:
+            for f_corners, f_box in self._fixed:
                 ex = abs(mx - f_box[0]) - f_box[2]
                 ey = abs(my - f_box[1]) - f_box[3]
                 bound = math.hypot(ex if ex > 0.0 else 0.0, ey if ey > 0.0 else 0.0) - radius
-                pairs.append((bound, rank, frame, f_box, f_corners))
+                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box))
+        # Nearest first; the minimum does not depend on the order among equal bounds.
         pairs.sort()
         best = math.inf
-        for bound, _, (corners, cr, sr, tx, ty, c, s, dx, dy, box), f_box, f_corners in pairs:
+        for bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box in pairs:
             if bound >= best:
                 break
             best = _gap(corners, cr, sr, tx, ty, f_box, best)
