@@ -215,9 +215,9 @@ class TrackTable:
         self.theta = np.unwrap(np.asarray(trajectory.heading(inside), float)).tolist()
         self._last = n - 1
         self._vx, self._vy = (float(v) for v in vel_end)
-        # each sample's pose and its step to the next (the floats x[i + 1] - x[i]): one lookup
-        dx, dy, dth = (np.diff(v).tolist() for v in (self.x, self.y, self.theta))
-        self._rows = list(zip(self.x, dx, self.y, dy, self.theta, dth, strict=False))
+        # each sample's pose and the next one's, in one tuple (one lookup a pose)
+        x, y, th = self.x, self.y, self.theta
+        self._rows = list(zip(x, x[1:], y, y[1:], th, th[1:], strict=False))
 
     def pose(self, tau: float) -> tuple[float, float, float]:
         """(x, y, heading) at track time ``tau`` [m, m, rad]."""
@@ -230,8 +230,8 @@ class TrackTable:
         if i < 0:
             i = 0
         f = u - i
-        x, dx, y, dy, th, dth = self._rows[i]
-        return x + f * dx, y + f * dy, th + f * dth
+        x0, x1, y0, y1, t0, t1 = self._rows[i]
+        return x0 + f * (x1 - x0), y0 + f * (y1 - y0), t0 + f * (t1 - t0)
 
     def ahead(self, tau: float, dts, rate: float, origin, c: float, s: float, scale: float, out):
         """Append to ``out`` each position at track time ``tau + dt * rate`` (``dt`` in
@@ -250,8 +250,8 @@ class TrackTable:
                 if i < 0:
                     i = 0
                 f = u - i
-                x, dx, y, dy, _, _ = rows[i]
-                x, y = x + f * dx, y + f * dy
+                x0, x1, y0, y1, _, _ = rows[i]
+                x, y = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
             x, y = x - xc, y - yc
             out += ((c * x + s * y) * scale, (c * y - s * x) * scale)
 
