@@ -15,7 +15,7 @@ Measures, with ``gymnasium.make`` (wrappers included):
 Usage::
 
     .venv/bin/python benchmarks/env_speed.py [--steps 20000] [--field-steps 2000]
-        [--policy planner] [--json]
+        [--policy planner] [--repeat 1] [--json]
     .venv/bin/python benchmarks/env_speed.py --profile   # where the step time goes
 """
 
@@ -112,6 +112,13 @@ def main(argv: list[str] | None = None) -> dict:
         "--field-steps", type=int, default=2000, help=f"steps of {FIELD} (0: skip it)"
     )
     parser.add_argument("--policy", choices=("planner",), help="also time this policy")
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="one-process figures: the best of this many runs, CartPole and GrainCart "
+        "alternating (other jobs on a shared machine only ever slow a run down)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--profile", action="store_true", help="print a cProfile and exit")
     args = parser.parse_args(argv)
@@ -119,13 +126,19 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     if args.field_steps < 0:
         parser.error(f"--field-steps must be >= 0, got {args.field_steps}")
+    if args.repeat < 1:
+        parser.error(f"--repeat must be >= 1, got {args.repeat}")
     if args.profile:
         print(profile(args.steps))
         return {}
 
+    cartpole = graincart_random = 0.0
+    for _ in range(args.repeat):
+        cartpole = max(cartpole, steps_per_second(CARTPOLE, 5 * args.steps))
+        graincart_random = max(graincart_random, steps_per_second(GRAINCART, args.steps))
     result: dict[str, float | str | None] = {
-        "cartpole_sps": steps_per_second(CARTPOLE, 5 * args.steps),
-        "graincart_random_sps": steps_per_second(GRAINCART, args.steps),
+        "cartpole_sps": cartpole,
+        "graincart_random_sps": graincart_random,
         "graincart_planner_sps": None,
         "field_random_sps": (
             steps_per_second(FIELD, args.field_steps) if args.field_steps else None
