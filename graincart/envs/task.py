@@ -117,7 +117,7 @@ def checked_action(action, size: int, name: str = "action") -> list[float]:
         values = a.tolist()
     if not all(map(math.isfinite, values)):
         raise ValueError(f"{name} must be finite, got {values}")
-    return [min(max(x, -1.0), 1.0) for x in values]
+    return [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in values]  # min(max(x, -1), 1)
 
 
 def weighted(weights: dict[str, float], terms: dict[str, float]) -> float:
@@ -389,6 +389,7 @@ class FormationTask:
         self._preview_scale = 1.0 / (MAX_SPEED_FACTOR * c.max_speed * max(k, 1) * dt)
         self._grain_step = c.unload_rate_kg_s * scenario.control_dt
         self._margin = 0.5 * v.deviation_radius
+        self._hitch = (cart.hitch_length, v.hitch_offset)  # [m]: the cart from the tractor
         self.state: WorldState | None = None
         self._renderer = None
 
@@ -485,7 +486,8 @@ class FormationTask:
 
     def _update_metrics(self) -> None:
         s, m = self.state, self._m
-        err = math.hypot(*self._cart_error)
+        ex, ey = self._cart_error
+        err = math.hypot(ex, ey)
         m["steps"] += 1
         m["inside"] += s.spout_inside
         m["unloading"] += s.unloading
@@ -519,7 +521,7 @@ class FormationTask:
         xc, yc, xt, yt = s.gnss
         ct, st = math.cos(s.tractor_theta), math.sin(s.tractor_theta)
         ck, sk = math.cos(s.cart_theta), math.sin(s.cart_theta)
-        l, b, bin_x = v.cart.hitch_length, v.hitch_offset, self.aim_x()
+        (l, b), bin_x = self._hitch, self.aim_x()
         kx, ky = xt - b * ct - l * ck - xc, yt - b * st - l * sk - yc
         cc, sc = math.cos(s.combine_theta), math.sin(s.combine_theta)
         spout_x, spout_y = v.combine.spout_x, v.combine.spout_y
@@ -530,17 +532,21 @@ class FormationTask:
             ky,
         )
 
-    def _preview(self, theta: float, out: list[float]) -> None:
+    def _preview(self, c: float, sn: float, out: list[float]) -> None:
         """Append to ``out`` the combine positions ahead (track time ``k * preview_dt *
-        speed_scale``) minus its current one, in a frame at ``theta``, normalised."""
+        speed_scale``) minus its current one, in a frame at the heading of cosine ``c`` and
+        sine ``sn``, normalised."""
         s = self.state
-        pose, k = self.world.track.pose, self._preview_scale
-        c, sn = math.cos(theta), math.sin(theta)
-        tau, rate, xc, yc = s.tau, s.speed_scale, s.combine_x, s.combine_y
-        for dt in self._preview_dt:
-            x, y, _ = pose(tau + dt * rate)
-            x, y = x - xc, y - yc
-            out += ((c * x + sn * y) * k, (c * y - sn * x) * k)
+        self.world.track.ahead(
+            s.tau,
+            self._preview_dt,
+            s.speed_scale,
+            (s.combine_x, s.combine_y),
+            c,
+            sn,
+            self._preview_scale,
+            out,
+        )
 
     def _grain(self) -> list[float]:
         s, v = self.state, self.vehicles
@@ -554,25 +560,26 @@ class FormationTask:
         """The tractor's observation (table in ``GrainCartEnv``), clipped to [-1, 1]."""
         s, tr = self.state, self.vehicles.tractor
         th = s.tractor_theta
-        ex, ey = _to_frame(*self._observed()[:2], th)
+        c, sn = math.cos(th), math.sin(th)
+        ox, oy = self._observed()[:2]
         xc, yc, xt, yt = s.gnss
-        rx, ry = _to_frame(xc - xt, yc - yt, th)
+        rx, ry = xc - xt, yc - yt
         rel = s.combine_theta - th
         k, p = self._spout_scale, self._pos_scale
-        values = [
-            ex * k,
-            ey * k,
+        values = [  # vectors in the tractor frame (_to_frame, inlined)
+            (c * ox + sn * oy) * k,
+            (c * oy - sn * ox) * k,
             s.hitch_rad / JACKKNIFE_RAD,
             s.tractor_v / tr.max_speed,
             s.tractor_omega / tr.max_yaw_rate,
             s.combine_speed / tr.max_speed,
             s.combine_yaw_rate / tr.max_yaw_rate,
-            rx * p,
-            ry * p,
+            (c * rx + sn * ry) * p,
+            (c * ry - sn * rx) * p,
             math.sin(rel),
             math.cos(rel),
         ]
-        self._preview(th, values)
+        self._preview(c, sn, values)
         values += self._grain()
         values += self.action
         obs = np.array(values, dtype=np.float32)
@@ -608,7 +615,7 @@ class FormationTask:
             s.min_clearance_m * p,
             (s.tau - track.t_start) / (track.t_end - track.t_start),
         ]
-        self._preview(th, values)
+        self._preview(math.cos(th), math.sin(th), values)
         values += self._grain()
         obs = np.array(values, dtype=np.float32)
         return _clip_unit(obs)
@@ -625,14 +632,17 @@ class FormationTask:
         normalised action, / 4; violation: 1 if the steering or hitch limit is exceeded.
         """
         s = self.state
+        # max(f, 0.0) and min(max(g, 0.0), 1.0) as comparisons (the builtins cost more)
+        f = 1.0 - self.aim_distance() * self._spout_scale
+        g = 1.0 - s.min_clearance_m / self._margin
         return {
-            "formation": max(1.0 - self.aim_distance() * self._spout_scale, 0.0),
+            "formation": 0.0 if f < 0.0 else f,
             "inside": float(s.spout_inside),
             "transfer": self._transfer,
             "spill": self._spill,
             "collision": float(self._new_contact),
             "jackknife": float(self.end_reason == "jackknife"),
-            "clearance": min(max(1.0 - s.min_clearance_m / self._margin, 0.0), 1.0),
+            "clearance": 0.0 if g < 0.0 else 1.0 if g > 1.0 else g,
             "control_effort": self._delta_action,
             "violation": float(self.steer_violation or self.hitch_violation),
         }
@@ -678,7 +688,7 @@ class FormationTask:
         None until grain has moved or the auger has run; with the :data:`CYCLE_METRICS`
         (``cycle``: already computed this step)."""
         s, m = self.state, self._m
-        n = max(m["steps"], 1)
+        n = m["steps"] or 1  # max(steps, 1)
         moved = s.transferred_kg + s.spilled_kg
         return {
             "steps": m["steps"],
