@@ -40,6 +40,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from graincart.envs.shield import CollisionShield
 from graincart.envs.world import World, wrap_angle
 from graincart.planners.tracking import SamsonGains, samson_control
 
@@ -91,6 +92,7 @@ class FleetConfig:
     backoff_m: float = 8.0
     reverse_speed_m_s: float = 1.0
     reverse_hitch_rad: float = 1.2
+    shield_margin_m: float = 0.4
 
 
 def c_cap(world: World) -> float:
@@ -274,6 +276,7 @@ class FleetController:
         self.world, self.dispatcher = world, dispatcher
         self.config = config or FleetConfig()
         self.routes = CartRoutes(world, self.config)
+        self.shield = CollisionShield(world, self.config.shield_margin_m)
         v = world.vehicles
         self.speed = min(self.config.cruise_speed_m_s, v.tractor.max_speed)
         self.gains = SamsonGains()
@@ -331,14 +334,20 @@ class FleetController:
         for i in range(len(w.combines)):
             if self._in_echelon(i):
                 scales[i] = 0.0  # keep its distance behind a combine on the ring outside
-        for i, c in enumerate(w.combines):
-            if scales[i] == 0.0 and c.state != "done" and not c.held:
-                self.stop_s[i] += w.control_dt
         limit = 0.7 * w.vehicles.max_hitch
         for j, (v, turn) in enumerate(commands):
             hitch = self._hitch(j)
             if v > 0.0 and abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
+        formation = {  # the formation planner keeps their clearance
+            (j, plan.combine)
+            for j, (plan, unit) in enumerate(zip(self.plans, w.carts, strict=True))
+            if unit.state == "unloading"
+        }
+        commands, scales = self.shield(commands, scales, exempt=formation)
+        for i, c in enumerate(w.combines):
+            if scales[i] == 0.0 and c.state != "done" and not c.held:
+                self.stop_s[i] += w.control_dt
         return commands, scales
 
     def _hitch(self, j: int) -> float:
@@ -409,7 +418,8 @@ class FleetController:
         """Cart j's reversing command, or None. A cart held for ``jam_s`` by a standing cart
         in front (:meth:`_blocker`), or pushing against something it touches, reverses
         ``backoff_m`` where it can (:meth:`_can_reverse`), then plans again; of two carts that
-        block each other, the higher index backs (the lower if only it can)."""
+        block each other, the higher index backs (the lower if only it can). A cart the
+        collision shield braked last step counts as held by the vehicle it braked for."""
         w, plan, unit, cfg = self.world, self.plans[j], self.world.carts[j], self.config
         now = w.time_s
         if unit.state in ("unloading", "departing", "dumping", "staged"):
@@ -423,7 +433,11 @@ class FleetController:
             return None
         held = command[0] <= 0.0 or math.hypot(*unit.tr[3:5]) < 0.1
         k = self._blocker(j) if held else None
-        pressed = held and command[0] > 0.0 and w.in_contact(j)  # pushing against something
+        shielded = self.shield.braked.get(j)  # held by the shield last step, for that vehicle
+        n_c = len(w.combines)
+        pressed = held and command[0] > 0.0 and (w.in_contact(j) or shielded is not None)
+        if k is None and shielded is not None and shielded >= n_c:
+            k = shielded - n_c
         if k is None and not pressed:
             plan.jam_since = None
             return None
@@ -431,7 +445,7 @@ class FleetController:
             plan.jam_since = now
         if now - plan.jam_since < cfg.jam_s or not self._can_reverse(j):
             return None
-        mutual = k is not None and self._blocker(k) == j
+        mutual = k is not None and (self._blocker(k) == j or self.shield.braked.get(k) == n_c + j)
         if mutual and j < k and self._can_reverse(k):
             return None  # k backs
         plan.back_from = tuple(unit.tr[:2])

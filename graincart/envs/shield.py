@@ -1,0 +1,318 @@
+"""A collision shield for fleet commands: the last word before :meth:`World.step_fleet`.
+
+Every control step the shield rolls each vehicle forward ``horizon_s`` under the proposed
+commands: each combine along its track at its speed scale, each tractor at its commanded
+speed (reached within ``max_accel``) and yaw rate, its cart behind it by the trailer
+kinematics of eqs 11-12 (the cart's heading turns at the hitch point's sideways speed over
+the hitch length). It measures the gap between the world's own collision rectangles
+(combine body and header, tractor body, cart bin) at each sample. A pair *conflicts* when its
+predicted gap falls below ``margin_m`` and below its gap now: moves that keep or open a gap
+are always allowed, so the shield never holds a vehicle that is getting out of the way.
+
+Conflicts are resolved by stopping vehicles, cheapest first: a cart brakes before a combine
+is held (a held combine costs harvest time, a collision costs the machines), of two carts
+the one with the higher index brakes first. A braked cart is rolled out braking, so if it
+cannot stop in time its other party stops too. The cart unloading from (or departing) a
+combine is not checked against that combine: the formation planner keeps their clearance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graincart.envs.world import World
+
+CLOSING_TOLERANCE_M = 0.02
+"""A pair's predicted gap must fall this much below its gap now to count as closing [m]
+(moving along a standing vehicle keeps the gap to within the rollout's error)."""
+
+
+def _rectangle(corners: np.ndarray) -> np.ndarray:
+    """(centre x, centre y, half length, half width) of an axis-aligned (4, 2) rectangle."""
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    return np.r_[(lo + hi) / 2.0, (hi - lo) / 2.0]
+
+
+_CORNERS = np.array([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
+
+
+def _corner_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
+    """(N, K) smallest signed distances [m] from the corners of rectangles a to rectangles b;
+    poses (N, K, 3) of the rectangles' frames, boxes (N, 4) as :func:`_rectangle`."""
+    lx = box_a[:, None, 0] + _CORNERS[None, :, 0] * box_a[:, None, 2]  # (N, 4)
+    ly = box_a[:, None, 1] + _CORNERS[None, :, 1] * box_a[:, None, 3]
+    ca, sa = np.cos(pose_a[..., 2])[..., None], np.sin(pose_a[..., 2])[..., None]  # (N, K, 1)
+    cb, sb = np.cos(pose_b[..., 2])[..., None], np.sin(pose_b[..., 2])[..., None]
+    dx = pose_a[..., 0, None] + ca * lx[:, None] - sa * ly[:, None] - pose_b[..., 0, None]
+    dy = pose_a[..., 1, None] + sa * lx[:, None] + ca * ly[:, None] - pose_b[..., 1, None]
+    ex = np.abs(cb * dx + sb * dy - box_b[:, None, None, 0]) - box_b[:, None, None, 2]
+    ey = np.abs(cb * dy - sb * dx - box_b[:, None, None, 1]) - box_b[:, None, None, 3]
+    outside = np.hypot(np.maximum(ex, 0.0), np.maximum(ey, 0.0))
+    gap = np.where((ex > 0.0) | (ey > 0.0), outside, np.maximum(ex, ey))
+    return gap.min(axis=-1)
+
+
+def rectangle_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
+    """(N, K) signed gaps [m] between rectangles a and b (see :func:`_corner_gaps`): the gap
+    of two convex polygons is attained at a corner of one of them; negative: overlap."""
+    return np.minimum(
+        _corner_gaps(pose_a, box_a, pose_b, box_b), _corner_gaps(pose_b, box_b, pose_a, box_a)
+    )
+
+
+class CollisionShield:
+    """Stops the vehicles whose commands would bring them within ``margin_m`` [m] of another
+    in the next ``horizon_s`` [s], sampled every ``step_s`` [s] (see the module docstring);
+    a cart braked ``escape_after_s`` [s] for a vehicle that stands too may creep away, and
+    a combine held ``release_after_s`` [s] (a deadlock no escape resolved) goes on for
+    ``release_s`` [s]. Vehicles are numbered combines first, then carts."""
+
+    def __init__(
+        self,
+        world: World,
+        margin_m: float = 0.4,
+        horizon_s: float = 3.0,
+        step_s: float = 0.25,
+        escape_after_s: float = 5.0,
+        release_after_s: float = 120.0,
+        release_s: float = 30.0,
+    ):
+        v = world.vehicles
+        self.world, self.margin_m, self.step_s = world, margin_m, step_s
+        self.escape_after_s = escape_after_s
+        self.release_after_s, self.release_s = release_after_s, release_s
+        self._braked_since: dict[int, tuple[int, float]] = {}
+        self._held_since: dict[int, float] = {}
+        self._released_until: dict[int, float] = {}
+        self.times = np.arange(step_s, horizon_s + 1e-9, step_s)
+        combine = v.combine.outline()
+        self._boxes_combine = np.array([_rectangle(combine["body"]), _rectangle(combine["header"])])
+        self._boxes_rig = np.array(
+            [_rectangle(v.tractor.outline()["body"]), _rectangle(v.cart.outline()["bin"])]
+        )
+        self._reach_combine = max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_combine)
+        self._reach_rig = v.cart.hitch_length + v.hitch_offset
+        self._reach_rig += max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_rig)
+        self._speed_combine = v.combine.max_speed
+        self.overrides = 0
+        """Commands the shield has overridden so far (a cart braked or a combine held)."""
+        self.escapes = 0
+        """Escape moves given so far (a braked cart backing or creeping out of the way)."""
+        self.braked: dict[int, int] = {}
+        """At the last call: each braked cart -> the vehicle it was braked for (combines
+        numbered first, then carts)."""
+
+    def _combine_poses(self, i: int, scale: float) -> np.ndarray:
+        """(2, K + 1, 3) poses (now, then at the sample times) of combine i's body and header
+        frames (one frame) at speed scale ``scale``."""
+        c = self.world.combines[i]
+        rate = scale if c.state != "done" and not c.held else 0.0
+        taus = np.minimum(c.tau + self.times * rate, c.track.t_end)
+        poses = np.array([c.pose, *(c.track.pose(float(t)) for t in taus)])
+        return np.stack([poses, poses])
+
+    def _rig_poses(self, j: int, command) -> np.ndarray:
+        """(2, K + 1, 3) tractor and cart poses of rig j, now and at the sample times, under
+        ``command`` (speed, turn): speed reached within ``max_accel``, the cart behind by the
+        trailer kinematics (eqs 11-12)."""
+        w = self.world
+        tr, unit = w.vehicles.tractor, w.carts[j]
+        x, y, th, vx, vy, _ = unit.tr
+        psi = unit.ka[2]
+        v = vx * math.cos(th) + vy * math.sin(th)
+        v_cmd = min(max(command[0], -tr.max_reverse_speed), tr.max_speed)
+        turn = command[1]
+        d, length, h = w.vehicles.hitch_offset, w.vehicles.cart.hitch_length, self.step_s
+        dv = tr.max_accel * h
+        car = w.vehicles.tractor_model == "car"
+        out = np.empty((2, len(self.times) + 1, 3))
+        out[0, 0], out[1, 0] = unit.tr[:3], unit.ka[:3]
+        for k in range(1, len(self.times) + 1):
+            v += min(max(v_cmd - v, -dv), dv)
+            omega = v * math.tan(turn) / tr.wheelbase if car else turn
+            c, s = math.cos(th), math.sin(th)
+            hx, hy = v * c + d * omega * s, v * s - d * omega * c  # hitch point velocity
+            psi += h * (hy * math.cos(psi) - hx * math.sin(psi)) / length
+            x, y, th = x + h * v * c, y + h * v * s, th + h * omega
+            cart_x = x - d * math.cos(th) - length * math.cos(psi)
+            cart_y = y - d * math.sin(th) - length * math.sin(psi)
+            out[0, k], out[1, k] = (x, y, th), (cart_x, cart_y, psi)
+        return out
+
+    def _candidates(self, commands, scales, exempt) -> list[tuple[int, int]]:
+        """Vehicle pairs that could come within the margin over the horizon."""
+        w = self.world
+        n_c = len(w.combines)
+        centres = [c.pose[:2] for c in w.combines] + [u.tr[:2] for u in w.carts]
+        speeds = [math.hypot(*c.vel[:2]) + 0.5 for c in w.combines]
+        for cmd, u in zip(commands, w.carts, strict=True):
+            speeds.append(max(abs(cmd[0]), math.hypot(*u.tr[3:5])))
+        reach = [self._reach_combine] * n_c + [self._reach_rig] * len(w.carts)
+        horizon = float(self.times[-1])
+        still = [self._still(k, commands, scales) for k in range(len(centres))]
+        pairs = []
+        for a in range(len(centres)):
+            for b in range(max(a + 1, n_c), len(centres)):
+                if (a < n_c and (b - n_c, a) in exempt) or (still[a] and still[b]):
+                    continue
+                far = reach[a] + reach[b] + (speeds[a] + speeds[b]) * horizon + self.margin_m
+                if math.dist(centres[a], centres[b]) < far:
+                    pairs.append((a, b))
+        return pairs
+
+    def _still(self, k: int, commands, scales) -> bool:
+        """Whether vehicle k stands and is commanded to stand (two still ones cannot close)."""
+        w = self.world
+        n_c = len(w.combines)
+        if k < n_c:
+            c = w.combines[k]
+            return scales[k] == 0.0 or c.held or c.state == "done"
+        speed, turn = commands[k - n_c]
+        unit = w.carts[k - n_c]
+        rotating = turn != 0.0 and w.vehicles.tractor_model != "car"
+        moving = math.hypot(*unit.tr[3:5]) > 0.05 or abs(unit.tr[5]) > 0.01
+        return speed == 0.0 and not rotating and not moving
+
+    def _poses(self, k: int, commands, scales) -> np.ndarray:
+        """(2, K + 1, 3) frames of vehicle k's two rectangles, now and at the sample times."""
+        w = self.world
+        n_c = len(w.combines)
+        if k < n_c:
+            return self._combine_poses(k, scales[k])
+        if self._still(k, commands, scales):
+            unit = w.carts[k - n_c]
+            now = np.array([unit.tr[:3], unit.ka[:3]])
+            return np.repeat(now[:, None], len(self.times) + 1, axis=1)
+        return self._rig_poses(k - n_c, commands[k - n_c])
+
+    def _conflicts(self, pairs, poses) -> list[tuple[int, int]]:
+        """The pairs whose predicted gap falls below the margin and below their gap now;
+        ``poses`` maps each vehicle to :meth:`_poses`. Rectangle pairs whose bounding circles
+        stay apart by the margin are not measured."""
+        n_c = len(self.world.combines)
+        ia, ib = np.array(pairs).T
+        pose_a = np.stack([poses[a] for a in ia])  # (P, 2, K + 1, 3)
+        pose_b = np.stack([poses[b] for b in ib])
+        box_a = np.where((ia < n_c)[:, None, None], self._boxes_combine, self._boxes_rig)
+        box_b = np.where((ib < n_c)[:, None, None], self._boxes_combine, self._boxes_rig)
+        pose_a, pose_b = pose_a[:, _RA], pose_b[:, _RB]  # (P, 4, K + 1, 3): all four pairings
+        box_a, box_b = box_a[:, _RA], box_b[:, _RB]  # (P, 4, 4)
+
+        def centre(pose, box):
+            c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+            bx, by = box[..., 0, None], box[..., 1, None]
+            return pose[..., 0] + c * bx - s * by, pose[..., 1] + s * bx + c * by
+
+        (xa, ya), (xb, yb) = centre(pose_a, box_a), centre(pose_b, box_b)
+        radii = np.hypot(box_a[..., 2], box_a[..., 3]) + np.hypot(box_b[..., 2], box_b[..., 3])
+        near = (np.hypot(xa - xb, ya - yb) - radii[..., None]).min(axis=-1) < self.margin_m
+        if not near.any():
+            return []
+        gaps = np.full(near.shape + (pose_a.shape[2],), np.inf)
+        gaps[near] = rectangle_gaps(pose_a[near], box_a[near], pose_b[near], box_b[near])
+        gaps = gaps.min(axis=1)  # (P, K + 1)
+        now, ahead = gaps[:, 0], gaps[:, 1:].min(axis=1)
+        hit = (ahead < self.margin_m) & (ahead < now - CLOSING_TOLERANCE_M)
+        return [pair for pair, h in zip(pairs, hit, strict=True) if h]
+
+    def _closing(self, k: int, other: int, poses) -> float:
+        """How far [m] vehicle k's own motion over the horizon brings its frames nearer to
+        where the other's frames are now (negative: it moves away)."""
+        mine, theirs = poses[k][:, :, :2], poses[other][:, 0, :2]
+        now = np.hypot(*(mine[:, None, 0] - theirs[None]).transpose(2, 0, 1)).min()
+        then = np.hypot(*(mine[:, None, -1] - theirs[None]).transpose(2, 0, 1)).min()
+        return float(now - then)
+
+    def _may_stop(self, k: int, scales) -> bool:
+        """Whether the shield may stop vehicle k: any cart; a combine that moves and is not
+        let go after a deadlock (held ``release_after_s``, free for ``release_s``)."""
+        if k >= len(self.world.combines):
+            return True
+        return scales[k] > 0.0 and self.world.time_s >= self._released_until.get(k, -math.inf)
+
+    def _stop(self, k: int, commands, scales) -> None:
+        n_c = len(self.world.combines)
+        if k < n_c:
+            scales[k] = 0.0
+        else:
+            commands[k - n_c] = (0.0, commands[k - n_c][1])
+
+    def __call__(self, commands, scales, exempt=frozenset()) -> tuple[list, list]:
+        """Safe (commands, scales): ``commands[j]`` (speed, turn) of cart j, ``scales[i]`` the
+        speed scale of combine i; ``exempt`` holds (cart, combine) pairs not checked. Each
+        conflict stops the one vehicle whose stop resolves it (a cart before a combine; of
+        two carts, the one driving into the other), else both; a cart braked for a vehicle
+        that stands too gets an escape move (:meth:`_escape`) where one opens the gap."""
+        commands, scales = list(commands), list(scales)
+        self.braked = {}
+        pairs = self._candidates(commands, scales, exempt)
+        if not pairs:
+            return commands, scales
+        n_c = len(self.world.combines)
+        poses = {k: self._poses(k, commands, scales) for k in {k for p in pairs for k in p}}
+        stopped: set[int] = set()
+        checked = list(pairs)
+        while pairs:
+            conflicts = self._conflicts(pairs, poses)
+            if not conflicts:
+                break
+            a, b = conflicts[0]
+            options = [k for k in (a, b) if k not in stopped and self._may_stop(k, scales)]
+            options.sort(key=lambda k: (k < n_c, -self._closing(k, a + b - k, poses)))
+            chosen = options
+            for k in options:
+                trial_commands, trial_scales = list(commands), list(scales)
+                self._stop(k, trial_commands, trial_scales)
+                trial = dict(poses)
+                trial[k] = self._poses(k, trial_commands, trial_scales)
+                if not self._conflicts([(a, b)], trial):
+                    chosen = [k]
+                    break
+            if not chosen:
+                pairs.remove((a, b))  # both stand already: nothing more to stop
+                continue
+            for k in chosen:
+                self._stop(k, commands, scales)
+                poses[k] = self._poses(k, commands, scales)
+                stopped.add(k)
+                if k >= n_c:
+                    self.braked[k - n_c] = a + b - k
+            self.overrides += len(chosen)
+        now = self.world.time_s
+        for i in range(n_c):
+            if i not in stopped:
+                self._held_since.pop(i, None)
+            elif now - self._held_since.setdefault(i, now) >= self.release_after_s:
+                self._released_until[i] = now + self.release_s  # a deadlock: let it go on
+        for j in [j for j in self._braked_since if j not in self.braked]:
+            del self._braked_since[j]
+        for j, other in list(self.braked.items()):
+            since = self._braked_since.setdefault(j, (other, now))
+            if since[0] != other:
+                self._braked_since[j] = since = (other, now)
+            if other in stopped and now - since[1] >= self.escape_after_s:
+                self._escape(j, checked, poses, commands)  # both stand: creep out of the way
+        return commands, scales
+
+    def _escape(self, j: int, pairs, poses, commands) -> None:
+        """Give braked cart j the first of the escape moves (straight back, straight on,
+        or on at full lock either way, slowly) that conflicts with nothing (see
+        :meth:`_conflicts`), if one does; it keeps standing otherwise."""
+        w = self.world
+        k = len(w.combines) + j
+        mine = [pair for pair in pairs if k in pair]
+        lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
+        back = -min(1.0, w.vehicles.tractor.max_reverse_speed)
+        for command in ((back, 0.0), (1.0, 0.0), (1.0, lock), (1.0, -lock)):
+            trial = dict(poses)
+            trial[k] = self._rig_poses(j, command)
+            if not self._conflicts(mine, trial):
+                commands[j], poses[k] = command, trial[k]
+                self.escapes += 1
+                return
+
+
+_RA, _RB = np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])
+"""The four pairings of two vehicles' two rectangles."""
