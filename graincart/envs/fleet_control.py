@@ -289,6 +289,8 @@ class FleetController:
         self.route_failures = 0
         self._wait_check = [(-math.inf, False)] * len(world.combines)
         self._local = self._slot_local()
+        outline = world.vehicles.combine.outline()
+        self._outline = np.vstack([outline["body"], outline["header"]]).tolist()
         self._tracks = [
             (
                 c.track.t_start + c.track.h * np.arange(len(c.track.x)),
@@ -357,11 +359,14 @@ class FleetController:
 
     def _clear_of_rigs(self, pts: np.ndarray, gap_m: float, skip: int | None, combines=False):
         """Whether every point (n, 2) [m] lies more than ``gap_m`` from the tractor and cart
-        of every rig but ``skip`` (and from every combine, with ``combines``)."""
+        of every rig but ``skip`` (and from every combine's corners, with ``combines``)."""
         w = self.world
         others = [xy for k, u in enumerate(w.carts) if k != skip for xy in (u.tr[:2], u.ka[:2])]
-        if combines:
-            others += [c.pose[:2] for c in w.combines]
+        if combines:  # the corners of its body and header
+            for c in w.combines:
+                x, y, th = c.pose
+                cs, sn = math.cos(th), math.sin(th)
+                others += [(x + cs * a - sn * b, y + sn * a + cs * b) for a, b in self._outline]
         if not others:
             return True
         gaps = np.hypot(*(pts[:, None, :] - np.asarray(others)[None, :, :]).transpose(2, 0, 1))
@@ -909,7 +914,7 @@ class FleetController:
         if not self.world.crop.free_points(pts).all():
             return False
         own = [k for k, u in enumerate(self.world.carts) if math.dist(u.tr[:2], (x, y)) <= 1.0]
-        return self._clear_of_rigs(pts, half + 2.0, own[0] if own else None)
+        return self._clear_of_rigs(pts, half + 2.0, own[0] if own else None, combines=True)
 
     def _approach(self, j: int, ref) -> tuple[float, float]:
         """Slow pursuit of a standing reference pose (the combine has stopped), aiming at a

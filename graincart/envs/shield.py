@@ -65,7 +65,8 @@ def rectangle_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
 class CollisionShield:
     """Stops the vehicles whose commands would bring them within ``margin_m`` [m] of another
     in the next ``horizon_s`` [s], sampled every ``step_s`` [s] (see the module docstring);
-    a cart braked ``escape_after_s`` [s] for a vehicle that stands too may creep away, and
+    a cart braked ``escape_after_s`` [s] for a vehicle that stands too creeps ``escape_m``
+    [m] away where a move opens the gap, and
     a combine held ``release_after_s`` [s] (a deadlock no escape resolved) goes on for
     ``release_s`` [s]. Vehicles are numbered combines first, then carts."""
 
@@ -76,15 +77,19 @@ class CollisionShield:
         horizon_s: float = 3.0,
         step_s: float = 0.25,
         escape_after_s: float = 5.0,
+        escape_m: float = 4.0,
         release_after_s: float = 120.0,
         release_s: float = 30.0,
     ):
         v = world.vehicles
         self.world, self.margin_m, self.step_s = world, margin_m, step_s
-        self.escape_after_s = escape_after_s
+        self.escape_after_s, self.escape_m = escape_after_s, escape_m
         self.release_after_s, self.release_s = release_after_s, release_s
         self._braked_since: dict[int, tuple[int, float]] = {}
         self._held_since: dict[int, float] = {}
+        self._escaping: dict[int, tuple[tuple[float, float], tuple[float, float]]] = {}
+        """Cart -> (escape move, where it began): kept up to ``escape_m`` while it conflicts
+        with nothing."""
         self._released_until: dict[int, float] = {}
         self.times = np.arange(step_s, horizon_s + 1e-9, step_s)
         combine = v.combine.outline()
@@ -288,30 +293,53 @@ class CollisionShield:
                 self._released_until[i] = now + self.release_s  # a deadlock: let it go on
         for j in [j for j in self._braked_since if j not in self.braked]:
             del self._braked_since[j]
+        for j, (move, start) in list(self._escaping.items()):
+            unit = self.world.carts[j]
+            trial = {**poses, n_c + j: self._rig_poses(j, move)}
+            mine = [p for p in checked if n_c + j in p]
+            if math.dist(unit.tr[:2], start) >= self.escape_m or self._conflicts(mine, trial):
+                del self._escaping[j]
+            else:
+                commands[j], poses[n_c + j] = move, trial[n_c + j]  # go on with the escape
+                self.braked.pop(j, None)
         for j, other in list(self.braked.items()):
+            if j in self._escaping:
+                continue
             since = self._braked_since.setdefault(j, (other, now))
             if since[0] != other:
                 self._braked_since[j] = since = (other, now)
-            if other in stopped and now - since[1] >= self.escape_after_s:
+            if self._still(other, commands, scales) and now - since[1] >= self.escape_after_s:
                 self._escape(j, checked, poses, commands)  # both stand: creep out of the way
         return commands, scales
 
     def _escape(self, j: int, pairs, poses, commands) -> None:
         """Give braked cart j the first of the escape moves (straight back, straight on,
         or on at full lock either way, slowly) that conflicts with nothing (see
-        :meth:`_conflicts`), if one does; it keeps standing otherwise."""
+        :meth:`_conflicts`) and keeps its tractor and cart off standing crop and holes, or
+        else the first that conflicts with nothing; it keeps standing if none does."""
         w = self.world
         k = len(w.combines) + j
         mine = [pair for pair in pairs if k in pair]
         lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
         back = -min(1.0, w.vehicles.tractor.max_reverse_speed)
-        for command in ((back, 0.0), (1.0, 0.0), (1.0, lock), (1.0, -lock)):
-            trial = dict(poses)
-            trial[k] = self._rig_poses(j, command)
-            if not self._conflicts(mine, trial):
-                commands[j], poses[k] = command, trial[k]
-                self.escapes += 1
+        moves = [(back, 0.0), (1.0, 0.0), (1.0, lock), (1.0, -lock)]
+        clear = [
+            move
+            for move in moves
+            if not self._conflicts(mine, {**poses, k: self._rig_poses(j, move)})
+        ]
+        crop = w.crop
+        for move in clear:
+            path = self._rig_poses(j, move)
+            if crop is None or crop.free_points(path[:, :, :2].reshape(-1, 2)).all():
+                break  # off standing crop and holes, where there is such a move
+        else:
+            if not clear:
                 return
+            move = clear[0]
+        commands[j], poses[k] = move, self._rig_poses(j, move)
+        self._escaping[j] = (move, tuple(w.carts[j].tr[:2]))
+        self.escapes += 1
 
 
 _RA, _RB = np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])
