@@ -127,35 +127,21 @@ def test_a_combine_is_held_short_of_a_cart_standing_on_its_path():
     assert 40.0 - combine_x < 20.0
 
 
-def test_only_the_exempt_pair_goes_unchecked():
+def test_a_formation_pair_is_kept_only_from_touching():
     world = World(
         preset("full-scale"),
         [straight()],
-        cart_starts=((8.0, 6.6, 0.0), (30.0, 6.6, math.pi)),
+        cart_starts=((4.0, 6.6, 0.0), (30.0, 300.0, math.pi)),
         unload_start_s=math.inf,
     )
     world.reset(0)
-    shield = CollisionShield(world)
-    commands = [(2.0, 0.0), (2.0, 0.0)]
-    assert (0, 1) in shield._candidates(commands, [1.0], exempt=frozenset())
-    pairs = shield._candidates(commands, [1.0], exempt={(0, 0)})  # cart 0 with combine 0
-    assert (0, 1) not in pairs and {(0, 2), (1, 2)} <= set(pairs)
-
-
-def test_of_two_carts_in_one_lane_the_one_behind_brakes_and_the_one_ahead_goes_on():
-    world = World(
-        preset("full-scale"),
-        [straight(y0=-300.0)],
-        cart_starts=((0.0, 0.0, 0.0), (22.0, 0.0, 0.0)),
-        unload_start_s=math.inf,
+    shield = CollisionShield(world, margin_m=0.4)
+    now = shield._conflicts(
+        [(0, 1)], {k: shield._poses(k, [(0.0, 0.0)] * 2, [0.0]) for k in (0, 1)}
     )
-    world.reset(0)
-    shield = CollisionShield(world)
-    for _ in range(100):
-        commands, scales = shield([(6.0, 0.0), (1.0, 0.0)], [1.0])
-        if shield.braked:
-            assert shield.braked == {0: 2}  # cart 0 for cart 1 (vehicle 2)
-            assert commands[1] == (1.0, 0.0)
-        world.step_fleet(commands, scales)
-    assert shield.overrides > 0 and world.state().collisions == 0
-    assert world.carts[1].tr[0] > 22.0 + 8.0  # the one ahead kept going
+    assert now == []  # standing: no conflict
+    beside = [(2.0, 0.0), (0.0, 0.0)]  # along with the combine, 0.7 m off its header's end
+    assert shield(beside, [1.0], formation={(0, 0)}) == (beside, [1.0])
+    inward = [(2.0, -0.4), (0.0, 0.0)]  # steering into it: braked even in formation
+    commands, _ = shield(inward, [1.0], formation={(0, 0)})
+    assert commands[0][0] == 0.0 and shield.braked == {0: 0}

@@ -93,6 +93,8 @@ class FleetConfig:
     reverse_speed_m_s: float = 1.0
     reverse_hitch_rad: float = 1.2
     shield_margin_m: float = 0.4
+    creep_m: float = 80.0
+    creep_speed_m_s: float = 3.0
 
 
 def c_cap(world: World) -> float:
@@ -247,6 +249,7 @@ class _CartPlan:
         self.planned_at = -math.inf
         self.failed_at = -math.inf
         self.stuck_since: float | None = None
+        self.creep_from: tuple[float, float] = (math.nan, math.nan)
         self.best_m, self.best_t = math.inf, -math.inf
         self.travel = 0.0
         self.hold = False
@@ -341,12 +344,12 @@ class FleetController:
             hitch = self._hitch(j)
             if v > 0.0 and abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
-        formation = {  # the formation planner keeps their clearance
+        formation = {
             (j, plan.combine)
             for j, (plan, unit) in enumerate(zip(self.plans, w.carts, strict=True))
             if unit.state == "unloading"
         }
-        commands, scales = self.shield(commands, scales, exempt=formation)
+        commands, scales = self.shield(commands, scales, formation)
         for i, c in enumerate(w.combines):
             if scales[i] == 0.0 and c.state != "done" and not c.held:
                 self.stop_s[i] += w.control_dt
@@ -890,7 +893,9 @@ class FleetController:
                 side = -side
             if not self._room_to_turn(unit.tr[:3], side):
                 if plan.stuck_since is None:
-                    plan.stuck_since = now
+                    plan.stuck_since, plan.creep_from = now, (x, y)
+                if math.dist(plan.creep_from, (x, y)) < cfg.creep_m and self._room_ahead(j):
+                    return self._command(cfg.creep_speed_m_s, 0.0)  # on to where it can turn
                 if now - plan.stuck_since < self.config.stuck_s:
                     return 0.0, 0.0
                 side = math.copysign(1.0, alpha)  # boxed in: turn anyway (counted crop)
@@ -899,6 +904,22 @@ class FleetController:
             return self._command(v, side * v / self.config.turn_radius_m)
         plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
+
+    def _room_ahead(self, j: int) -> bool:
+        """Whether the ``lookahead_m`` + 4 m in front of tractor j are off standing crop and
+        holes and ``clearance_m`` + 2 m from the other rigs and the combines."""
+        w, cfg = self.world, self.config
+        x, y, th = w.carts[j].tr[:3]
+        front = w.vehicles.tractor.body_front
+        along = front + np.arange(0.0, cfg.lookahead_m + 4.0 + 1e-9, 1.0)
+        half = 0.5 * w.vehicles.cart.body_width
+        a, b = np.meshgrid(along, np.linspace(-half, half, 3))
+        pts = np.c_[
+            (x + a * math.cos(th) - b * math.sin(th)).ravel(),
+            (y + a * math.sin(th) + b * math.cos(th)).ravel(),
+        ]
+        gap = half + cfg.clearance_m + 2.0
+        return bool(w.crop.free_points(pts).all()) and self._clear_of_rigs(pts, gap, j, True)
 
     def _room_to_turn(self, pose, side: float) -> bool:
         """Whether a rig at ``pose`` can turn round (half a circle of ``turn_radius_m`` to

@@ -103,6 +103,7 @@ class CollisionShield:
         self._speed_combine = v.combine.max_speed
         self.overrides = 0
         """Commands the shield has overridden so far (a cart braked or a combine held)."""
+        self._formation: set[tuple[int, int]] = set()
         self.escapes = 0
         """Escape moves given so far (a braked cart backing or creeping out of the way)."""
         self.braked: dict[int, int] = {}
@@ -146,7 +147,7 @@ class CollisionShield:
             out[0, k], out[1, k] = (x, y, th), (cart_x, cart_y, psi)
         return out
 
-    def _candidates(self, commands, scales, exempt) -> list[tuple[int, int]]:
+    def _candidates(self, commands, scales) -> list[tuple[int, int]]:
         """Vehicle pairs that could come within the margin over the horizon."""
         w = self.world
         n_c = len(w.combines)
@@ -160,7 +161,7 @@ class CollisionShield:
         pairs = []
         for a in range(len(centres)):
             for b in range(max(a + 1, n_c), len(centres)):
-                if (a < n_c and (b - n_c, a) in exempt) or (still[a] and still[b]):
+                if still[a] and still[b]:
                     continue
                 far = reach[a] + reach[b] + (speeds[a] + speeds[b]) * horizon + self.margin_m
                 if math.dist(centres[a], centres[b]) < far:
@@ -193,7 +194,8 @@ class CollisionShield:
         return self._rig_poses(k - n_c, commands[k - n_c])
 
     def _conflicts(self, pairs, poses) -> list[tuple[int, int]]:
-        """The pairs whose predicted gap falls below the margin and below their gap now;
+        """The pairs whose predicted gap falls below the margin (zero for a formation pair)
+        and below their gap now;
         ``poses`` maps each vehicle to :meth:`_poses`. Rectangle pairs whose bounding circles
         stay apart by the margin are not measured."""
         n_c = len(self.world.combines)
@@ -219,7 +221,8 @@ class CollisionShield:
         gaps[near] = rectangle_gaps(pose_a[near], box_a[near], pose_b[near], box_b[near])
         gaps = gaps.min(axis=1)  # (P, K + 1)
         now, ahead = gaps[:, 0], gaps[:, 1:].min(axis=1)
-        hit = (ahead < self.margin_m) & (ahead < now - CLOSING_TOLERANCE_M)
+        margin = [0.0 if pair in self._formation else self.margin_m for pair in pairs]
+        hit = (ahead < np.asarray(margin)) & (ahead < now - CLOSING_TOLERANCE_M)
         return [pair for pair, h in zip(pairs, hit, strict=True) if h]
 
     def _closing(self, k: int, other: int, poses) -> float:
@@ -244,18 +247,20 @@ class CollisionShield:
         else:
             commands[k - n_c] = (0.0, commands[k - n_c][1])
 
-    def __call__(self, commands, scales, exempt=frozenset()) -> tuple[list, list]:
+    def __call__(self, commands, scales, formation=frozenset()) -> tuple[list, list]:
         """Safe (commands, scales): ``commands[j]`` (speed, turn) of cart j, ``scales[i]`` the
-        speed scale of combine i; ``exempt`` holds (cart, combine) pairs not checked. Each
+        speed scale of combine i; ``formation`` holds the (cart, combine) pairs unloading,
+        kept only from touching (their planner keeps the clearance). Each
         conflict stops the one vehicle whose stop resolves it (a cart before a combine; of
         two carts, the one driving into the other), else both; a cart braked for a vehicle
         that stands too gets an escape move (:meth:`_escape`) where one opens the gap."""
         commands, scales = list(commands), list(scales)
         self.braked = {}
-        pairs = self._candidates(commands, scales, exempt)
+        n_c = len(self.world.combines)
+        self._formation = {(i, n_c + j) for j, i in formation}
+        pairs = self._candidates(commands, scales)
         if not pairs:
             return commands, scales
-        n_c = len(self.world.combines)
         poses = {k: self._poses(k, commands, scales) for k in {k for p in pairs for k in p}}
         stopped: set[int] = set()
         checked = list(pairs)
