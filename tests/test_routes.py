@@ -15,6 +15,7 @@ from graincart.planners.routes import (
     cart_clearance,
     cart_turn_radius,
     check_route,
+    grid_graph,
     plan_route,
 )
 from graincart.vehicles import full_scale
@@ -129,3 +130,35 @@ def test_blocked_ends_give_one_line_errors(scene):
         plan_route(np.array([*truck, 0.0]), goal, allowed, vehicles)
     with pytest.raises(RouteError, match="start must be"):
         plan_route("here", goal, allowed, vehicles)
+
+
+def test_grid_graph_gives_8_connected_shortest_paths_over_free_cells():
+    import heapq
+
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(3)
+    free = rng.random((12, 17)) > 0.3
+    free[0, 0] = True
+    cell = 0.5
+    dist = dijkstra(grid_graph(free, cell), directed=False, indices=0)
+    # an independent Dijkstra on the cells themselves
+    best = {(0, 0): 0.0}
+    heap = [(0.0, (0, 0))]
+    while heap:
+        d, (i, j) = heapq.heappop(heap)
+        if d > best[(i, j)]:
+            continue
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                k = (i + di, j + dj)
+                if (di or dj) and 0 <= k[0] < 12 and 0 <= k[1] < 17 and free[k] and free[i, j]:
+                    nd = d + math.hypot(di, dj) * cell
+                    if nd < best.get(k, math.inf) - 1e-12:
+                        best[k] = nd
+                        heapq.heappush(heap, (nd, k))
+    expected = np.full(free.size, np.inf)
+    for (i, j), d in best.items():
+        expected[i * 17 + j] = d
+    assert np.allclose(dist, expected)
+    assert np.isfinite(dist).sum() > 20  # the random grid does connect a good part

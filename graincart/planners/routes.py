@@ -350,3 +350,29 @@ def allowed_ground(harvested, field_polygon, edge_width: float = 0.0):
     ground = ground.buffer(0.01).buffer(-0.01)
     holes = [shapely.Polygon(r) for r in field_polygon.interiors]
     return ground.difference(shapely.unary_union(holes)) if holes else ground
+
+
+_NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
+"""Half of the 8-neighbourhood (dy, dx): each undirected grid edge once."""
+
+
+def grid_graph(free: np.ndarray, cell_m: float) -> csr_array:
+    """The 8-connected graph of the ``free`` cells of a (ny, nx) bool grid: node ``i * nx +
+    j`` is cell (i, j); edges (each once, for an undirected search) join free neighbours,
+    weighted by their centre distance [m] (``cell_m`` or ``sqrt(2) cell_m``). Built for the
+    free cells only, nothing kept between calls: memory is a few times the grid's cells."""
+    free = np.asarray(free, bool)
+    ny, nx = free.shape
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    rows, cols, weights = [], [], []
+    for dy, dx in _NEIGHBOURS:
+        a = (slice(0, ny - dy), slice(max(0, -dx), nx - max(0, dx)))
+        b = (slice(dy, ny), slice(max(0, dx), nx - max(0, -dx)))
+        ok = free[a] & free[b]
+        rows.append(idx[a][ok])
+        cols.append(idx[b][ok])
+        weights.append(np.full(rows[-1].size, math.hypot(dx, dy) * cell_m))
+    return csr_array(
+        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(ny * nx, ny * nx),
+    )
