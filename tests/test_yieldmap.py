@@ -8,6 +8,7 @@ from test_boundaries import SHARED
 from graincart.field.boundaries import default_field, load_field
 from graincart.field.readers import read_raw
 from graincart.field.yieldmap import (
+    CHUNK,
     KG_M2_PER_T_HA,
     YieldError,
     procedural_yield,
@@ -79,6 +80,22 @@ def test_procedural_yield_is_deterministic_with_the_asked_mean():
     assert np.mean(values) == pytest.approx(0.8, rel=0.1)
     assert np.std(values) > 0.01
     assert a.t_ha(pts[:1])[0] == pytest.approx(values[0] * 10.0)
+
+
+def test_a_whole_crop_grid_of_points_gets_each_point_s_own_yield():
+    # More points than one chunk (a field's crop grid): the same values as point by point.
+    field = default_field()
+    rng = np.random.default_rng(1)
+    minx, miny, maxx, maxy = field.polygon.bounds
+    n = 2 * CHUNK + 7
+    pts = np.column_stack([rng.uniform(minx, maxx, n), rng.uniform(miny, maxy, n)])
+    fixes = procedural_yield(field, seed=2)
+    logged = type(fixes)("fixes", pts[::50], fixes.at(pts[::50]), 0.8)  # a "file" of fixes
+    for yield_map in (fixes, logged):
+        values = yield_map.at(pts)
+        some = rng.integers(0, n, 40)
+        assert values.shape == (n,)
+        assert np.array_equal(values[some], [yield_map.at(pts[k])[0] for k in some])
 
 
 def test_mass_along_a_swath_is_yield_times_area():

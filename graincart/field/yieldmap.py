@@ -40,6 +40,8 @@ NEIGHBOURS = 8
 """Fixes averaged by the inverse-distance interpolation."""
 MAX_GAP = 20.0
 """Farther than this [m] from every fix, the map gives the median yield of the file."""
+CHUNK = 32768
+"""Points evaluated at a time by :meth:`YieldMap.at` (bounds its memory: ~30 MB a chunk)."""
 MIN_INSIDE = 0.5
 """Share of the fixes that must lie in the field (or within MAX_GAP of it)."""
 OVERLAP_GRID = 10.0
@@ -79,10 +81,16 @@ class YieldMap:
             object.__setattr__(self, "_tree", cKDTree(self.xy))
 
     def at(self, xy) -> np.ndarray:
-        """Yield [kg/m^2] at (N, 2) points (or one (x, y) point -> shape (1,))."""
+        """Yield [kg/m^2] at (N, 2) points (or one (x, y) point -> shape (1,)), in chunks of
+        ``CHUNK`` points (a crop grid of a 100 ha field has ~2 M cells: one (N, bumps)
+        array would take GBs)."""
         pts = np.atleast_2d(np.asarray(xy, dtype=float))
-        if not len(self.xy):
-            return self._procedural(pts)
+        at = self._procedural if not len(self.xy) else self._interpolated
+        if len(pts) <= CHUNK:
+            return at(pts)
+        return np.concatenate([at(pts[k : k + CHUNK]) for k in range(0, len(pts), CHUNK)])
+
+    def _interpolated(self, pts: np.ndarray) -> np.ndarray:
         k = min(NEIGHBOURS, len(self.xy))
         dist, idx = self._tree.query(pts, k=k, distance_upper_bound=MAX_GAP)
         dist, idx = dist.reshape(len(pts), k), idx.reshape(len(pts), k)
