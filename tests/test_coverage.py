@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import LineString, Point, Polygon
 from test_boundaries import FIELDS, REAL, real
 
@@ -195,3 +196,75 @@ def test_combines_open_the_field_in_echelon(name):
     for i in (1, 2):
         gap = float(np.hypot(*(starts[i] - starts[i - 1])))
         assert gap < 2.5 * plan.swath_width, (i, gap)
+
+
+def auger_side_ready(plan, offset=6.6, step=10.0, speed=1.92, turn_speed=1.5):
+    """Per combine, for each of its swaths in driving order: the share of the points
+    ``offset`` m to the combine's left (the full-scale spout), every ``step`` m along the
+    swath, that are harvested (inside a header strip cut earlier) or outside the field when
+    the combine passes, every combine driving its route from t = 0 at ``speed`` [m/s]
+    (``turn_speed`` on turns), as the fleet world does."""
+    cuts, passes = [], []  # (strip, line, start time); (combine, points, times)
+    for route in plan.routes:
+        starts = np.r_[0.0, np.cumsum(route.durations(speed, turn_speed))]
+        for seg, strip, t0 in zip(route.segments, route.strips, starts, strict=False):
+            if strip is None:
+                continue
+            cuts.append((strip, seg.line, t0))
+            if seg.kind == "swath":
+                s = np.arange(0.5 * step, seg.length, step)
+                left = seg.line.offset_curve(offset)
+                pts = np.array(
+                    [left.interpolate(v / seg.length, normalized=True).coords[0] for v in s]
+                )
+                passes.append((route.combine, pts, t0 + s / speed))
+    pts = np.vstack([p for _, p, _ in passes])
+    cut_at = np.full(len(pts), np.inf)
+    for strip, line, t0 in cuts:
+        inside = shapely.contains_xy(strip, pts[:, 0], pts[:, 1])
+        if inside.any():
+            along = line.project(shapely.points(pts[inside]))
+            cut_at[inside] = np.minimum(cut_at[inside], t0 + along / speed)
+    outside = ~shapely.contains_xy(plan.field.polygon, pts[:, 0], pts[:, 1])
+    ready = outside | (cut_at < np.concatenate([t for _, _, t in passes]))
+    shares = {route.combine: [] for route in plan.routes}
+    k = 0
+    for combine, p, _ in passes:
+        shares[combine].append(float(ready[k : k + len(p)].mean()))
+        k += len(p)
+    return shares
+
+
+CONSTRUCTED = {
+    "box": Polygon([(0, 0), (420, 0), (420, 300), (0, 300)]),
+    "L": Polygon([(0, 0), (520, 0), (520, 650), (260, 650), (260, 210), (0, 210)]),
+    "oblique": Polygon([(0, 0), (460, 30), (400, 380), (30, 330)]),
+}
+
+
+@pytest.mark.parametrize("combines", [1, 2, 3])
+@pytest.mark.parametrize("name", sorted(CONSTRUCTED))
+def test_casing_lands_start_and_run_beside_harvested_ground(name, combines):
+    # Carts reach a combine only over harvested ground, beside its auger (left): every
+    # combine's first swath after the headland rings, and every swath after it, must have
+    # harvested ground (or the field edge) on its left when the combine gets there. (The
+    # earlier plan split the swaths into contiguous lands: a land began on the line
+    # between two lands, standing crop on both sides, and its combine stood full for good.)
+    plan = plan_harvest(Field(CONSTRUCTED[name], source=name), combines, pattern="casing")
+    check_plan(plan)  # the whole field, every swath by one combine exactly once
+    assert plan.headland_passes % combines == 0  # every combine opens with as many rings
+    shares = auger_side_ready(plan)
+    for combine, share in shares.items():
+        assert share, f"combine {combine} has no swath"
+        assert share[0] >= 0.95, (combine, share[0])
+        assert min(share) >= 0.9, (combine, int(np.argmin(share)), min(share))
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("name", [n for n in REAL if n.endswith(".zip")])
+def test_casing_on_the_montana_fields_keeps_every_auger_side_harvested(name):
+    plan = plan_harvest(load_field(real(name)), 2, pattern="casing")
+    assert plan.coverage_fraction >= 0.98
+    assert sorted(k for land in plan.lands for k in land) == list(range(len(plan.swaths)))
+    for combine, share in auger_side_ready(plan).items():
+        assert share[0] >= 0.95 and min(share) >= 0.9, (combine, min(share))

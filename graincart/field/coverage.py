@@ -11,13 +11,17 @@ Geometry (all in the field's local metres, shapely):
 * **Swaths.** Parallel lines one swath width apart across the region inside the headlands,
   at ``angle`` (default: along the longest boundary edge; ``"min_turns"`` picks the angle with
   the fewest swaths), cut where the region is (holes and concave bays split a line).
-* **Lands.** The swaths, in order across the field, split into ``combines`` contiguous lands
-  of about equal length. Headland rings go to the combines in turn (outermost ring to
-  combine 0, the next to combine 1, ...).
+* **Lands.** ``"skip"``: the swaths, in order across the field, split into ``combines``
+  contiguous lands of about equal length. ``"casing"``: the combines share the field (see
+  :func:`_casing_routes`); a combine's land is the swaths it happens to take. Headland rings
+  go to the combines in turn (outermost ring to combine 0, the next to combine 1, ...).
 * **Routes.** Each combine harvests its rings (outermost first, all starting at one place:
   the combines open the field in echelon, each a ring further in), then its land. The next
   swath is the one with the shortest Dubins turn (curvature <= 1 / turn radius) that stays on
   the headlands, inside the field and off the holes; the turn is checked against that region.
+  With ``"casing"`` only swaths with harvested ground on the combine's auger (left) side
+  count: a combine never opens a swath between two stands of crop, where no cart could
+  reach its auger.
 
 Progress along a route is its arc length ``s`` [m]. :meth:`CombineRoute.harvested` gives
 the area harvested once the combine has reached ``s``; :meth:`HarvestPlan.harvested` that of
@@ -61,6 +65,13 @@ MAX_TURN_TRIES = 200
 """Turns tried (shortest first) before the shortest is taken although it leaves the ground."""
 _EPS = 0.05
 """Slack of geometric containment checks [m]."""
+LEAD_M = 100.0
+"""Casing: a neighbouring swath counts as harvested beside a combine that starts at least
+this far [m of route] behind the other combine's header (cut the same way) or after it is
+done."""
+TURN_SLOWDOWN = 1.3
+"""Casing: turns count this many times their length on a combine's clock (the fleet drives
+swaths at 1.92 m/s, turns at 1.5 m/s)."""
 
 KINDS = ("headland", "swath", "turn")
 PATTERNS = ("skip", "casing")
@@ -328,15 +339,20 @@ def plan_harvest(
         swath_width: overrides the header width [m].
         turn_radius: tightest turn of the combine [m].
         angle: swath direction [rad], ``"longest_edge"`` or ``"min_turns"``.
-        pattern: order of the swaths in each cell of a land: ``"skip"`` (every other
+        pattern: order of the swaths: ``"skip"`` (in each cell of a land, every other
             swath out, the ones between back: short U-turns; on the way out both
-            neighbours still stand) or ``"casing"`` (from both edges inwards, circling
-            clockwise: the auger side always faces harvested ground, for unloading on the
-            go; turns run along the headland across the unharvested rest of the cell; next
-            to holes a few turns may find no way on the ground: see ``turns_off_ground``).
+            neighbours still stand) or ``"casing"`` (the combines share the field, each
+            next swath one with harvested ground or the headland on the auger side when
+            the combine gets there, see :func:`_casing_routes`: the field is worked from
+            its edges inwards, circling clockwise, for unloading on the go; turns run along
+            the headland across the unharvested rest; next to holes a few turns may find
+            no way on the ground: see ``turns_off_ground``).
         headland_passes: rings round the edge and holes; default ceil((2 turn_radius +
             width / 2) / width), at least 2: a combine leaving a swath that meets the edge
-            obliquely swings out up to 2 radii before it runs along the headland.
+            obliquely swings out up to 2 radii before it runs along the headland. With
+            ``"casing"`` the default is rounded up to a multiple of ``combines`` (where that
+            leaves room for swaths), so that every combine opens the field with as many
+            rings and none waits for the innermost one.
 
     Raises:
         CoverageError: bad parameters, more combines than swaths, or no room for swaths.
@@ -352,6 +368,9 @@ def plan_harvest(
     radius = _positive("turn_radius", turn_radius)
     if headland_passes is None:
         headland_passes = max(2, math.ceil((2.0 * radius + width / 2.0) / width))
+        rounded = combines * math.ceil(headland_passes / combines)
+        if pattern == "casing" and _room_inside(field.polygon, rounded, width):
+            headland_passes = rounded
     elif (
         isinstance(headland_passes, bool)
         or not isinstance(headland_passes, int)
@@ -367,7 +386,7 @@ def plan_harvest(
         polygon, width, SMOOTHING_MARGIN * radius, headland_passes
     )
     inner = polygon.buffer(-headland_passes * width)
-    if inner.is_empty or inner.area < width * width:
+    if not _room_inside(polygon, headland_passes, width):
         raise CoverageError(
             f"{field.source}: no room for swaths inside {headland_passes} headland passes of "
             f"{width:g} m; lower headland_passes"
@@ -383,23 +402,37 @@ def plan_harvest(
     region = prep(turn_region.buffer(_EPS))
     in_field = prep(polygon.buffer(-width / 2.0 + _EPS))
     owner = _ring_owners(rings, levels, around, swaths, lands)
-    routes = [
-        _route(
-            i,
+    if pattern == "casing":
+        routes = _casing_routes(
             rings,
             levels,
             around,
             owner,
             (swaths, bands, theta),
-            lands[i],
+            combines,
             width,
             radius,
             region,
             in_field,
-            pattern,
         )
-        for i in range(combines)
-    ]
+        lands = [sorted(s.index for s in r.segments if s.kind == "swath") for r in routes]
+    else:
+        routes = [
+            _route(
+                i,
+                rings,
+                levels,
+                around,
+                owner,
+                (swaths, bands, theta),
+                lands[i],
+                width,
+                radius,
+                region,
+                in_field,
+            )
+            for i in range(combines)
+        ]
     return HarvestPlan(
         field=field,
         swath_width=width,
@@ -417,6 +450,12 @@ def plan_harvest(
         inner=inner,
         turn_region=turn_region,
     )
+
+
+def _room_inside(polygon: Polygon, passes: int, width: float) -> bool:
+    """Whether ``passes`` headland passes of ``width`` [m] leave room for a swath."""
+    inner = polygon.buffer(-passes * width)
+    return not inner.is_empty and inner.area >= width * width
 
 
 def _closed(region, radius: float):
@@ -650,31 +689,34 @@ class _Ground:
         return rest.is_empty or self._union.covers(rest)
 
 
-def _oriented_swaths(k: int, swaths, wanted):
-    """The swath's polyline both ways, or only the way ``wanted[k]`` (+1: along the swath
-    direction, -1: against it) allows."""
+def _oriented_swaths(k: int, swaths):
+    """The swath's polyline both ways: along the swath direction (sign +1), against it."""
     xy = np.asarray(swaths[k].coords)
-    sign = wanted.get(k, 0)
-    return [xy] if sign > 0 else [xy[::-1]] if sign < 0 else [xy, xy[::-1]]
+    return [xy, xy[::-1]]
 
 
-def _options(pose, remaining, swaths, radius, wanted):
+def _sign(k: int, xy: np.ndarray, swaths) -> int:
+    """+1 if the polyline ``xy`` runs along swath k's direction, else -1."""
+    return 1 if np.allclose(xy[0], swaths[k].coords[0]) else -1
+
+
+def _options(pose, remaining, swaths, radius):
     """(Dubins length, swath, oriented polyline) of every remaining swath, shortest first."""
     options = []
     for k in remaining:
-        for forward in _oriented_swaths(k, swaths, wanted):
+        for forward in _oriented_swaths(k, swaths):
             options.append((dubins_paths(pose, _start_pose(forward), radius)[0].length, k, forward))
     return sorted(options, key=lambda o: o[0])
 
 
-def _ring_exits(ring_xy: np.ndarray, remaining, swaths, radius, wanted):
+def _ring_exits(ring_xy: np.ndarray, remaining, swaths, radius):
     """(cost, swath, oriented polyline, ring run-on [m]) for leaving a just-driven ring
     towards a swath: drive on along the ring to a point 1-6 radii before the one nearest
     the swath start, then turn in; cost = run-on + Dubins length. Cheapest first."""
     ring = LineString(ring_xy)
     options = []
     for k in remaining:
-        for forward in _oriented_swaths(k, swaths, wanted):
+        for forward in _oriented_swaths(k, swaths):
             start = _start_pose(forward)
             nearest = ring.project(Point(start[:2]))
             for m in range(1, 7):
@@ -692,24 +734,30 @@ def _pose_on(line: LineString, s: float) -> tuple[float, float, float]:
     return (here.x, here.y, math.atan2(b.y - a.y, b.x - a.x))
 
 
-def _next_swath(segments, pose, ring_xy, candidates, swaths, radius, ground, rings, wanted):
-    """Append the turn to the next swath (one of ``candidates``) and the swath itself;
-    returns the swath and the new pose.
+def _next_swath(segments, pose, ring_xy, candidates, swaths, radius, ground, rings, ready=None):
+    """Append the turn to the next swath (one of ``candidates``, either way round) and the
+    swath itself; returns the swath and the new pose, or None (nothing appended) if
+    ``ready`` is given and no swath it accepts can be reached on the ground.
 
-    From a ring (``ring_xy`` not None) the combine may drive on along it first. The first
-    option whose turn ``ground`` allows wins; else the combine drives round on a headland
-    ring (:func:`_via_headland`), if need be into the swath against its casing direction;
-    if that fails too, the shortest turn is taken (it shows in
-    :attr:`HarvestPlan.turns_off_ground`)."""
+    ``ready(k, sign, turn_m)``: whether swath k, driven along its direction (sign +1) or
+    against it (-1) after a turn of ``turn_m`` [m], may be harvested then. From a ring
+    (``ring_xy`` not None) the combine may drive on along it first. The first option whose
+    turn ``ground`` allows (and ``ready`` accepts) wins; else the combine drives round on a
+    headland ring (:func:`_via_headland`); if that fails too (and without ``ready``), the
+    shortest turn is taken (it shows in :attr:`HarvestPlan.turns_off_ground`)."""
     if ring_xy is not None:
-        options = _ring_exits(ring_xy, candidates, swaths, radius, wanted)
+        options = _ring_exits(ring_xy, candidates, swaths, radius)
     else:
-        options = [(c, k, f, 0.0) for c, k, f in _options(pose, candidates, swaths, radius, wanted)]
+        options = [(c, k, f, 0.0) for c, k, f in _options(pose, candidates, swaths, radius)]
+    if ready is not None:  # an option's cost is the shortest its turn can be
+        options = [o for o in options if ready(o[1], _sign(o[1], o[2], swaths), o[0])]
     chosen = None
     for _, k, forward, run in options[:MAX_TURN_TRIES]:
         start = _ring_pose(ring_xy, run) if run > 0 else pose
-        turn, _ = _turn(start, _start_pose(forward), radius, ground)
-        if turn is not None:
+        turn, length = _turn(start, _start_pose(forward), radius, ground)
+        if turn is not None and (
+            ready is None or ready(k, _sign(k, forward, swaths), run + length)
+        ):
             chosen = (k, forward, run, turn, True)
             break
     if chosen is not None:
@@ -719,19 +767,15 @@ def _next_swath(segments, pose, ring_xy, candidates, swaths, radius, ground, rin
             turn = np.vstack([np.asarray(on.coords), turn[1:]])
     else:
         via = _via_headland(pose, options, rings, radius, ground)
-        if via is None and any(k in wanted for k in candidates):
-            # The casing direction cannot be reached on the ground: drive it the other way.
-            free = {k: v for k, v in wanted.items() if k not in candidates}
-            if ring_xy is not None:
-                others = _ring_exits(ring_xy, candidates, swaths, radius, free)
-            else:
-                others = [
-                    (c, k, f, 0.0) for c, k, f in _options(pose, candidates, swaths, radius, free)
-                ]
-            via = _via_headland(pose, others, rings, radius, ground)
+        if via is not None and ready is not None:
+            k, forward, turn = via
+            if not ready(k, _sign(k, forward, swaths), LineString(turn).length):
+                via = None
         if via is not None:
             k, forward, turn = via
             on_ground = True
+        elif ready is not None:
+            return None
         else:
             _, k, forward, run = options[0]
             start = _ring_pose(ring_xy, run) if run > 0 else pose
@@ -778,28 +822,6 @@ def _skip_order(cell: list[int]) -> list[int]:
     """Every other swath out, the ones between on the way back: 0, 2, 4, ..., 5, 3, 1, so
     that consecutive swaths are two widths apart and each turn is a plain U-turn."""
     return cell[0::2] + cell[1::2][::-1]
-
-
-def _casing_order(cell: list[int]) -> list[int]:
-    """From both edges of the cell inwards: 0, n-1, 1, n-2, ... (circling clockwise)."""
-    out, lo, hi = [], 0, len(cell) - 1
-    while lo <= hi:
-        out.append(cell[lo])
-        if hi != lo:
-            out.append(cell[hi])
-        lo, hi = lo + 1, hi - 1
-    return out
-
-
-def _casing_headings(cells: list[list[int]]) -> dict[int, int]:
-    """Casing: the lower half of each cell (by band) is driven against the swath direction,
-    the upper half along it, so that the combine's left (auger) side faces the swaths it
-    harvested before (or the headland)."""
-    wanted = {}
-    for cell in cells:
-        for p, k in enumerate(cell):
-            wanted[k] = -1 if p < len(cell) / 2 else 1
-    return wanted
 
 
 def _via_headland(pose, options, rings, radius, ground, tries: int = 12):
@@ -856,44 +878,24 @@ def _route(
     radius: float,
     region,
     field_region,
-    pattern: str,
 ) -> CombineRoute:
-    """Combine ``index``: its outer rings (outermost first, the first one from its point
-    nearest the start of the fleet's outermost ring, so that the combines open the field
-    in echelon), then its land's swaths, each
-    next swath the one with the shortest turn on the headlands or its harvested swaths.
-    The rings round a hole are harvested (outermost first) when the combine first comes
-    within 1.5 swath widths of them, so that it never crosses standing crop to reach them."""
+    """Combine ``index`` (``"skip"`` pattern): its outer rings (see :func:`_open_field`),
+    then its land's swaths cell by cell, each next cell the one with the shortest turn on
+    the headlands or its harvested swaths. The rings round a hole are harvested (outermost
+    first) when the combine first comes within 1.5 swath widths of them, so that it never
+    crosses standing crop to reach them."""
     swaths, bands, theta = swath_set
-    segments: list[RouteSegment] = []
-    outer = sorted(
-        (k for k in range(len(rings)) if owner[k] == index and around[k] < 0),
-        key=lambda k: levels[k],
-    )
-    holes: dict[int, list[int]] = {}
-    for k in sorted(range(len(rings)), key=lambda k: -levels[k]):
-        if owner[k] == index and around[k] >= 0:
-            holes.setdefault(around[k], []).append(k)
-    top = max((levels[k] for k in range(len(rings)) if around[k] < 0), default=0)
-    inner = [k for k in range(len(rings)) if around[k] < 0 and levels[k] == top]
-    ground = _Ground(region, width)
-    in_field = _Ground(field_region, width)
-    outermost = min(
-        (k for k in range(len(rings)) if around[k] < 0), key=lambda k: levels[k], default=None
-    )
-    start = None if outermost is None else Point(rings[outermost].coords[0])
-    pose, ring_xy = _drive_rings(segments, None, outer, rings, radius, in_field, start=start)
+    opened = _open_field(index, rings, levels, around, owner, width, region, field_region, radius)
+    segments, pose, ring_xy, holes, headland, ground, in_field = opened
     cells = _cells(land, swaths, bands, theta)
-    order = _casing_order if pattern == "casing" else _skip_order
-    wanted = _casing_headings(cells) if pattern == "casing" else {}
+    order = _skip_order
     queue: list[int] = []
     if pose is None:
-        first = _oriented_swaths(cells[0][0], swaths, wanted)[0]
+        first = _oriented_swaths(cells[0][0], swaths)[0]
         segments.append(RouteSegment("swath", first, cells[0][0]))
         ground.add(swaths[cells[0][0]])
         queue = order(cells.pop(0))[1:]
         pose = _end_pose(first)
-    headland = [rings[k] for k in inner]
     while cells or queue or holes:
         here = Point(pose[:2])
         near = [h for h, ks in holes.items() if rings[ks[0]].distance(here) <= 1.5 * width]
@@ -907,12 +909,226 @@ def _route(
             candidates = [queue.pop(0)]
         else:
             candidates = [k for cell in cells for k in {cell[0], cell[-1]}]
-        k, pose = _next_swath(
-            segments, pose, ring_xy, candidates, swaths, radius, ground, headland, wanted
-        )
+        k, pose = _next_swath(segments, pose, ring_xy, candidates, swaths, radius, ground, headland)
         ring_xy = None
         if not queue and any(k in cell for cell in cells):
             cell = next(c for c in cells if k in c)
             cells.remove(cell)
             queue = order(cell if cell[0] == k else cell[::-1])[1:]
     return CombineRoute(index, tuple(segments), width)
+
+
+def _open_field(index, rings, levels, around, owner, width, region, field_region, radius):
+    """Combine ``index``'s outer rings (outermost first, the first one from its point nearest
+    the start of the fleet's outermost ring, so that the combines open the field in echelon).
+    Returns its segments, pose and last ring polyline after them (None, None without rings),
+    its hole rings to come ({hole: rings, outermost first}), the innermost outer rings (where
+    it may drive round to a swath), where it may turn onto a swath (:class:`_Ground`) and
+    where onto a ring."""
+    segments: list[RouteSegment] = []
+    outer = sorted(
+        (k for k in range(len(rings)) if owner[k] == index and around[k] < 0),
+        key=lambda k: levels[k],
+    )
+    holes: dict[int, list[int]] = {}
+    for k in sorted(range(len(rings)), key=lambda k: -levels[k]):
+        if owner[k] == index and around[k] >= 0:
+            holes.setdefault(around[k], []).append(k)
+    top = max((levels[k] for k in range(len(rings)) if around[k] < 0), default=0)
+    headland = [rings[k] for k in range(len(rings)) if around[k] < 0 and levels[k] == top]
+    ground = _Ground(region, width)
+    in_field = _Ground(field_region, width)
+    outermost = min(
+        (k for k in range(len(rings)) if around[k] < 0), key=lambda k: levels[k], default=None
+    )
+    start = None if outermost is None else Point(rings[outermost].coords[0])
+    pose, ring_xy = _drive_rings(segments, None, outer, rings, radius, in_field, start=start)
+    return segments, pose, ring_xy, holes, headland, ground, in_field
+
+
+def _gap(ring: LineString, here: Point | None) -> float:
+    """Distance [m] from ``here`` to a ring (0 if nowhere yet)."""
+    return 0.0 if here is None else ring.distance(here)
+
+
+def _auger_sides(swaths, bands, theta, rings, width):
+    """What lies on the combine's left (auger) side of each swath driven either way (+1:
+    along the swath direction, the next band on the left; -1: against it, the previous
+    band): {(swath, sign): (the swaths of that band overlapping it along the swath
+    direction, the rings running along it)}. A ring runs along a swath where the line a
+    swath width to its left, its ends trimmed by 1.5 widths, comes within 0.75 widths."""
+    direction = np.array([math.cos(theta), math.sin(theta)])
+    span = [np.sort(np.asarray(line.coords) @ direction) for line in swaths]
+    by_band: dict[int, list[int]] = {}
+    for k, band in enumerate(bands):
+        by_band.setdefault(band, []).append(k)
+    sides = {}
+    for k, band in enumerate(bands):
+        for sign in (1, -1):
+            beside = [
+                j
+                for j in by_band.get(band + sign, [])
+                if span[j][0] < span[k][1] and span[k][0] < span[j][1]
+            ]
+            left = swaths[k].offset_curve(sign * width)
+            if left.length > 3.0 * width:
+                left = ops.substring(left, 1.5 * width, left.length - 1.5 * width)
+            along = [r for r, ring in enumerate(rings) if ring.distance(left) < 0.75 * width]
+            sides[k, sign] = (beside, along)
+    return sides
+
+
+@dataclass
+class _Combine:
+    """A combine while :func:`_casing_routes` plans: its route so far, where it is, its hole
+    rings to come, the swaths it may turn over (``ground``; ``turns_over``: the other
+    combines' among them), and its clock (the length of its route so far [m], turns counted
+    ``TURN_SLOWDOWN`` times)."""
+
+    index: int
+    segments: list
+    pose: tuple | None
+    ring_xy: np.ndarray | None
+    holes: dict
+    headland: list
+    ground: _Ground
+    in_field: _Ground
+    clock: float = 0.0
+    counted: int = 0
+    turns_over: set = field(default_factory=set)
+
+    def advance(self, ring_done: dict) -> float:
+        """Move the clock over the segments appended since the last call, noting in
+        ``ring_done`` the clock at the end of each ring; returns the clock at the start of
+        the last segment."""
+        start = self.clock
+        for seg in self.segments[self.counted :]:
+            start = self.clock
+            self.clock += seg.length * (TURN_SLOWDOWN if seg.kind == "turn" else 1.0)
+            if seg.kind == "headland":
+                ring_done[seg.index] = self.clock
+        self.counted = len(self.segments)
+        return start
+
+
+def _casing_routes(
+    rings, levels, around, owner, swath_set, combines, width, radius, region, field_region
+) -> list[CombineRoute]:
+    """Routes of combines sharing the field so that the auger (left) side of every swath
+    faces harvested ground or the field edge when the combine drives it.
+
+    The combines open the field (:func:`_open_field`); then, with each combine's clock the
+    length of its route so far (see :class:`_Combine`), the one with the earliest clock
+    takes the next swath: of the swaths whose auger side is ready, the one with the shortest
+    turn (:func:`_next_swath`). A side is ready when every ring along it is done and every
+    swath beside it is done, or is being cut the same way at least ``LEAD_M`` ahead of where
+    this one starts. Worked alone this circles the field from its edges inwards (casing);
+    combines together work it in echelon, each beside the swath the one before it cut. A
+    combine with no ready swath harvests its hole rings first, else takes the nearest swath
+    (an opening pass between standing crop: only where the holes and the pass count leave no
+    other)."""
+    swaths, bands, theta = swath_set
+    sides = _auger_sides(swaths, bands, theta, rings, width)
+    fleet = []
+    ring_done: dict[int, float] = {}
+    for i in range(combines):
+        opened = _open_field(i, rings, levels, around, owner, width, region, field_region, radius)
+        fleet.append(_Combine(i, *opened))
+        fleet[-1].advance(ring_done)
+    cut: dict[int, tuple[float, float, int]] = {}  # swath: (start, end clock [m], sign)
+    remaining = set(range(len(swaths)))
+
+    def ready(k: int, sign: int, clock: float, lead: float = LEAD_M) -> bool:
+        """Whether swath k driven ``sign`` from ``clock`` has its auger side harvested."""
+        beside, along = sides[k, sign]
+        if any(ring_done.get(r, math.inf) > clock for r in along):
+            return False
+        xy = np.asarray(swaths[k].coords)
+        start = Point(xy[0] if sign > 0 else xy[-1])
+        for j in beside:
+            if j not in cut:
+                return False
+            begun, ended, way = cut[j]
+            if ended + lead <= clock:
+                continue
+            line = swaths[j] if way > 0 else LineString(swaths[j].coords[::-1])
+            if way != sign or begun + line.project(start) + lead > clock:
+                return False
+        return True
+
+    while remaining or any(c.holes for c in fleet):
+        c = min((c for c in fleet if remaining or c.holes), key=lambda c: (c.clock, c.index))
+        here = None if c.pose is None else Point(c.pose[:2])
+        near = [h for h, ks in c.holes.items() if _gap(rings[ks[0]], here) <= 1.5 * width]
+        if c.holes and (near or not remaining):
+            c.pose, c.ring_xy = _drive_rings(
+                c.segments,
+                c.pose,
+                c.holes.pop((near or list(c.holes))[0]),
+                rings,
+                radius,
+                c.in_field,
+                either_way=True,
+            )
+            c.advance(ring_done)
+            continue
+        for j, (_, ended, _) in cut.items():
+            if j not in c.turns_over and ended + LEAD_M <= c.clock:
+                c.ground.add(swaths[j])  # it may turn over what the others harvested
+                c.turns_over.add(j)
+        picked = None
+        for lead in (LEAD_M, 0.0, None):  # None: nothing is ready, an opening pass
+            if lead is None and c.holes:
+                break  # its hole rings first: they may make a swath ready
+            if c.pose is None:  # no rings: it starts on a swath, no turn
+                picked = next(
+                    (
+                        (k, xy)
+                        for k in sorted(remaining)
+                        for xy in _oriented_swaths(k, swaths)
+                        if lead is None or ready(k, _sign(k, xy, swaths), c.clock, lead)
+                    ),
+                    None,
+                )
+                if picked is not None:
+                    c.segments.append(RouteSegment("swath", picked[1], picked[0]))
+                    c.ground.add(swaths[picked[0]])
+                    c.pose = _end_pose(picked[1])
+            else:
+                at = c.clock
+
+                def accept(k, sign, turn_m, lead=lead, at=at):
+                    return ready(k, sign, at + TURN_SLOWDOWN * turn_m, lead)
+
+                picked = _next_swath(
+                    c.segments,
+                    c.pose,
+                    c.ring_xy,
+                    sorted(remaining),
+                    swaths,
+                    radius,
+                    c.ground,
+                    c.headland,
+                    None if lead is None else accept,
+                )
+            if picked is not None:
+                break
+        if picked is None:
+            c.pose, c.ring_xy = _drive_rings(
+                c.segments,
+                c.pose,
+                c.holes.pop(next(iter(c.holes))),
+                rings,
+                radius,
+                c.in_field,
+                either_way=True,
+            )
+            c.advance(ring_done)
+            continue
+        k, c.pose = picked[0], _end_pose(c.segments[-1].xy)
+        c.ring_xy = None
+        c.turns_over.add(k)
+        begun = c.advance(ring_done)
+        cut[k] = (begun, c.clock, _sign(k, c.segments[-1].xy, swaths))
+        remaining.discard(k)
+    return [CombineRoute(c.index, tuple(c.segments), width) for c in fleet]
