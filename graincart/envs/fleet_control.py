@@ -37,11 +37,11 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from graincart.envs.shield import CollisionShield
 from graincart.envs.world import World, wrap_angle
+from graincart.planners.routes import grid_graph
 from graincart.planners.tracking import SamsonGains, samson_control
 
 DISPATCHERS = ("heuristic", "optimising")
@@ -124,23 +124,6 @@ class CartRoutes:
         yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
         self._disk = xx * xx + yy * yy <= r * r
         self._blocked = ndimage.binary_dilation(self._coarse(crop.blocked), self._disk)
-        self._edges: dict[tuple[int, int], tuple] = {}
-
-    def _graph_edges(self, ny: int, nx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """8-neighbour edges (i, j, length [m]) of an (ny, nx) grid, cached per shape."""
-        if (ny, nx) not in self._edges:
-            idx = np.arange(ny * nx).reshape(ny, nx)
-            pairs = []
-            for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-                a = idx[: ny - dy, max(0, -dx) : nx - max(0, dx)]
-                b = idx[dy:, max(0, dx) : nx - max(0, -dx)]
-                pairs.append((a.ravel(), b.ravel(), math.hypot(dx, dy) * self.cell))
-            self._edges[(ny, nx)] = (
-                np.concatenate([p[0] for p in pairs]),
-                np.concatenate([p[1] for p in pairs]),
-                np.concatenate([np.full(p[0].size, p[2]) for p in pairs]),
-            )
-        return self._edges[(ny, nx)]
 
     def _coarse(self, fine: np.ndarray) -> np.ndarray:
         """Any-of-block reduction of a fine (ny, nx) bool grid."""
@@ -221,10 +204,7 @@ class CartRoutes:
         gi, gj = goal[0] - i0, goal[1] - j0
         si, sj = ni[si, sj], nj[si, sj]
         gi, gj = ni[gi, gj], nj[gi, gj]
-        ei, ej, ew = self._graph_edges(ny, nx)
-        flat = free.ravel()
-        ok = flat[ei] & flat[ej]
-        graph = coo_matrix((ew[ok], (ei[ok], ej[ok])), shape=(ny * nx, ny * nx)).tocsr()
+        graph = grid_graph(free, self.cell)
         src, dst = si * nx + sj, gi * nx + gj
         dist, pred = dijkstra(graph, directed=False, indices=src, return_predecessors=True)
         if not math.isfinite(dist[dst]):
