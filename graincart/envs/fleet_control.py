@@ -25,7 +25,12 @@ carts through their unload cycle (``world.set_cart_state``):
   lower index runs less than ``echelon_m`` ahead of it. Carts give way to moving carts in
   front, stop for standing ones in their lane, turn round only where the circle is clear,
   and a cart held ``jam_s`` by a standing cart in front reverses ``backoff_m`` straight
-  back where there is room (the fleet world's tractors may reverse), then plans again.
+  back where there is room (the fleet world's tractors may reverse), then plans again. A
+  cart with no room to turn round drives on (up to ``creep_m``) to where it can.
+* **Collision shield** (:class:`~graincart.envs.shield.CollisionShield`), last: every
+  vehicle rolled 3 s ahead under its command; a pair closing below ``shield_margin_m``
+  stops the vehicle whose stop resolves it (a cart before a combine); the unloading pair is
+  kept only from touching.
 """
 
 from __future__ import annotations
