@@ -16,11 +16,14 @@ planner's check) every ``CHECK_DT`` seconds: steering, hitch, spout, deviation a
 circle pair against the clearance margin.
 
     python benchmarks/real_passes.py [--data ../shared/data] [--fields 10] [--json]
-        [--log FILE] [--tracks NAME,...] [--max-passes N]
+        [--log FILE] [--tracks NAME,...] [--max-passes N] [--compare-cold]
 
 ``--log`` appends one JSON line per pass as it finishes (a long run can be watched;
 ``--from-log FILE`` summarises one, also a partial one);
 ``--json`` prints the summary as one JSON object; otherwise the README table (markdown).
+``--compare-cold`` plans every pass twice, back to back in alternating order, with the
+receding windows warm-started (``PlannerConfig.warm_start``, the default) and cold, and
+summarises each (``{"warm": ..., "cold": ...}``).
 Tracks without a time column get ``assume_speed_m_s=ASSUMED_SPEED_M_S``.
 """
 
@@ -126,6 +129,7 @@ def plan_one(traj, fixes, vehicles, config) -> dict:
             if s["followable"] and not s["feasible"]
         ],
         "window_solve_s": [w.solve_time_s for w in plan.windows if w.followable],
+        "attempts": dict(Counter(w.attempt for w in plan.windows if w.followable)),
         "exit": plan_exit_code(summary),
         "limit_breaks": limit_breaks(plan),
         "wall_s": time.perf_counter() - tic,
@@ -180,10 +184,12 @@ def load_cached(path: str):
 
 
 def run_job(job: tuple) -> dict:
-    """One pass (``("real", path, pass index)``) or field (``("synthetic", seed)``)."""
+    """One pass (``("real", path, pass index, warm)``) or field (``("synthetic", seed,
+    warm)``), ``warm``: ``PlannerConfig.warm_start``."""
     vehicles = preset("full-scale")
     window, commit = WINDOWS_M["full-scale"]
-    config = PlannerConfig(window_m=window, commit_m=commit)
+    *job, warm = job
+    config = PlannerConfig(window_m=window, commit_m=commit, warm_start=warm)
     if job[0] == "real":
         _, path, index = job
 
@@ -193,7 +199,7 @@ def run_job(job: tuple) -> dict:
             return plan_one(chosen.trajectory(), (chosen.t, chosen.xy), vehicles, config)
 
         assumed = load_cached(path)[1]
-        record = {"set": "real", "source": Path(path).name, "pass": index}
+        record = {"set": "real", "source": Path(path).name, "pass": index, "warm_start": warm}
         return {**record, "assumed_speed_m_s": assumed, **guarded(one)}
     seed = job[1]
 
@@ -201,7 +207,8 @@ def run_job(job: tuple) -> dict:
         f = procedural_field(seed)
         return plan_one(f.trajectory, (f.t, f.xy), vehicles, config)
 
-    return {"set": "synthetic", "source": f"seed {seed}", "pass": None, **guarded(field)}
+    record = {"set": "synthetic", "source": f"seed {seed}", "pass": None, "warm_start": warm}
+    return {**record, **guarded(field)}
 
 
 def sweep(args) -> dict:
@@ -211,6 +218,8 @@ def sweep(args) -> dict:
         n = sum(s.kind == "pass" for s in track.segments())
         jobs += [("real", str(path), i) for i in range(min(n, args.max_passes or n))]
     jobs += [("synthetic", seed) for seed in range(args.first_seed, args.first_seed + args.fields)]
+    starts = (True, False) if args.compare_cold else (True,)
+    jobs = [(*job, w) for i, job in enumerate(jobs) for w in starts[:: 1 - 2 * (i % 2)]]
     log = open(args.log, "a") if args.log else None  # noqa: SIM115 - kept open for the run
     records = []
     with (
@@ -224,7 +233,18 @@ def sweep(args) -> dict:
                 log.flush()
     if log:
         log.close()
-    return summarise(records)
+    return summaries(records)
+
+
+def summaries(records: list[dict]) -> dict:
+    """:func:`summarise` of the records, or, when they hold both warm- and cold-started
+    plans, ``{"warm": ..., "cold": ...}``."""
+    groups: dict[str, list] = {}
+    for r in records:
+        groups.setdefault("warm" if r.get("warm_start", True) else "cold", []).append(r)
+    if len(groups) == 1:
+        return summarise(records)
+    return {name: summarise(groups[name]) for name in ("warm", "cold")}
 
 
 def summarise(records: list[dict]) -> dict:
@@ -257,6 +277,8 @@ def summarise(records: list[dict]) -> dict:
             "windows": int(solves.size),
             "window_solve_median_s": float(np.median(solves)) if solves.size else None,
             "window_solve_p95_s": float(np.percentile(solves, 95)) if solves.size else None,
+            "window_solve_total_s": float(solves.sum()),
+            "attempts": dict(sum((Counter(r.get("attempts", {})) for r in ok), Counter())),
         }
 
     sources = sorted({(r["set"], r["source"]) for r in records})
@@ -276,7 +298,9 @@ def summarise(records: list[dict]) -> dict:
 
 
 def markdown(summary: dict) -> str:
-    """The README table."""
+    """The README table (one per start with ``--compare-cold``)."""
+    if "warm" in summary:
+        return "\n\n".join(f"{k} start:\n\n{markdown(summary[k])}" for k in ("warm", "cold"))
 
     def row(name: str, b: dict) -> str:
         frac = "-" if b["planned_frac"] is None else f"{b['planned_frac']:.3f}"
@@ -320,10 +344,13 @@ def main(argv=None) -> int:
     parser.add_argument("--log", help="append one JSON line per pass to this file")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--from-log", metavar="FILE", help="summarise a --log file, plan nothing")
+    parser.add_argument(
+        "--compare-cold", action="store_true", help="plan each pass warm- and cold-started"
+    )
     args = parser.parse_args(argv)
     if args.from_log:
         records = [json.loads(line) for line in Path(args.from_log).read_text().splitlines()]
-        summary = summarise(records)
+        summary = summaries(records)
         print(json.dumps(summary, indent=1) if args.json else markdown(summary))
         return 0
     if not (Path(args.data) / "tracks").is_dir():

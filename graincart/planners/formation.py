@@ -105,6 +105,9 @@ class PlannerConfig:
             (:mod:`graincart.planners.codegen`; the first use of a problem shape compiles
             for a few seconds, later runs load it); a machine without a compiler stays
             interpreted.
+        warm_start: start each receding window after the first from the previous window's
+            solution shifted to it (:func:`warm_start`), falling back to the zero start
+            when that solve fails; False starts every window from zero.
     """
 
     order: int = 4
@@ -121,6 +124,7 @@ class PlannerConfig:
     max_iter: int = 50
     tol: float = 1e-6
     codegen: bool = False
+    warm_start: bool = True
 
     def __post_init__(self) -> None:
         if self.order < 1:
@@ -959,7 +963,7 @@ class Window:
     n_points: int | None = None
     """Samples the window was solved on (None: ``PlannerConfig.n_points``)."""
     attempt: str = "cold"
-    """Which of :func:`_window_attempts` gave it."""
+    """Which of :func:`_window_attempts` gave it ("warm", "cold", "reseeded", ...)."""
     feasible: bool = True
     """The solver converged and the independent check (:func:`check_window`) passed."""
     violations: tuple = ()
@@ -1459,10 +1463,12 @@ class _Attempt:
 
 
 def _window_attempts(prev, s0, s1, r0, config, vehicles, offset):
-    """The attempts for one window, in order: the previous window's continuity (relaxed
-    down to the position, with ``relax_continuity``), a start re-seeded from the previous
-    solution (or, in a first window, the cart moved out by R/2), half the window (the same
-    samples, twice as dense), then ``DENSER`` times the samples."""
+    """The attempts for one window, in order: with ``warm_start``, the previous window's
+    solution shifted to this one as the start (:func:`warm_start`); the previous window's
+    continuity (relaxed down to the position, with ``relax_continuity``) from the zero
+    start; a start re-seeded from the previous solution (or, in a first window, the cart
+    moved out by R/2); half the window (the same samples, twice as dense); then ``DENSER``
+    times the samples."""
     nc = config.n_coeffs
     if prev is None:
         first = s0 == r0 and config.fixed_start
@@ -1475,6 +1481,10 @@ def _window_attempts(prev, s0, s1, r0, config, vehicles, offset):
         )
         lowest = 0 if config.relax_continuity else config.continuity
         fixed_sets = [(shifted[:, : k + 1], k) for k in range(config.continuity, lowest - 1, -1)]
+    if prev is not None and config.warm_start:  # the zero start below is its fall back
+        fixed, k = fixed_sets[0]
+        x0 = warm_start(shifted, k + 1, (1.0 - start) / ratio)
+        yield _Attempt(s0, s1, fixed, x0, config, k, "warm")
     for fixed, k in fixed_sets:
         yield _Attempt(s0, s1, fixed, np.zeros(2 * (nc - fixed.shape[1])), config, k, "cold")
     fixed, k = fixed_sets[-1]
