@@ -1,9 +1,12 @@
-"""The receding windows' warm start (formation.warm_start)."""
+"""The receding windows' warm start (formation.warm_start, PlannerConfig.warm_start)."""
 
 import numpy as np
 import pytest
 
+from graincart.field.synthetic import default_trajectory
+from graincart.planners import formation as FM
 from graincart.planners.formation import shift_polynomial, warm_start
+from graincart.vehicles import full_scale
 
 
 def _values(coeffs, tau):
@@ -34,3 +37,47 @@ def test_a_deviation_the_window_can_hold_is_kept_exactly():
     assert warm_start(shifted, 0, overlap=0.5) == pytest.approx(
         np.r_[0.7, 0, 0, 0, 0, -0.1, 0, 0, 0, 0], abs=1e-12
     )
+
+
+def _receding_pass(length_m: float = 240.0):
+    """The first ``length_m`` of the default path: a straight run into the headland turn."""
+    traj = default_trajectory()
+    s0 = float(traj.sigma(traj.t_start)[0])
+    t_grid = traj.sample_times(4000)
+    t1 = float(np.interp(s0 + length_m, traj.sigma(t_grid), t_grid))
+    return traj.window(traj.t_start, t1)
+
+
+def test_warm_started_receding_windows_reach_the_cold_plan():
+    """Each window after the first starts from the previous solution shifted to it; the
+    optimum is the zero start's: same windows, feasibility and continuity, objectives
+    within the solver's tolerance, and every window passes the independent check."""
+    traj, vehicles = _receding_pass(), full_scale()
+    common = {"window_m": 80.0, "commit_m": 40.0}
+    warm = FM.plan_formation(traj, vehicles, config=FM.PlannerConfig(**common))
+    cold_cfg = FM.PlannerConfig(**common, warm_start=False)
+    cold = FM.plan_formation(traj, vehicles, config=cold_cfg)
+    assert warm.feasible and cold.feasible and len(warm.windows) >= 4
+    assert [w.attempt for w in warm.windows] == ["cold"] + ["warm"] * (len(warm.windows) - 1)
+    assert {w.attempt for w in cold.windows} == {"cold"}
+    for a, b in zip(warm.windows, cold.windows, strict=True):
+        assert (a.sigma0, a.sigma1, a.continuity) == pytest.approx(
+            (b.sigma0, b.sigma1, b.continuity)
+        )
+        assert a.objective == pytest.approx(b.objective, rel=1e-5, abs=1e-9)
+        assert not FM.check_window(
+            traj, a.coeffs, a.sigma0, a.sigma1, vehicles, warm.offset, warm.config
+        )
+
+
+def test_a_failed_warm_solve_falls_back_to_the_zero_start(monkeypatch):
+    """A warm start the solver cannot recover from (far outside the deviation radius):
+    each window falls back to the zero start and the plan is the cold plan."""
+    traj, vehicles = _receding_pass(160.0), full_scale()
+    common = {"window_m": 80.0, "commit_m": 40.0}
+    cold = FM.plan_formation(traj, vehicles, config=FM.PlannerConfig(**common, warm_start=False))
+    monkeypatch.setattr(FM, "warm_start", lambda shifted, *_: np.full(2 * (5 - 3), 1e6))
+    plan = FM.plan_formation(traj, vehicles, config=FM.PlannerConfig(**common))
+    assert plan.feasible and {w.attempt for w in plan.windows} == {"cold"}
+    for a, b in zip(plan.windows, cold.windows, strict=True):
+        np.testing.assert_allclose(a.coeffs, b.coeffs, rtol=1e-6, atol=1e-9)
