@@ -16,14 +16,16 @@ planner's check) every ``CHECK_DT`` seconds: steering, hitch, spout, deviation a
 circle pair against the clearance margin.
 
     python benchmarks/real_passes.py [--data ../shared/data] [--fields 10] [--json]
-        [--log FILE] [--tracks NAME,...] [--max-passes N] [--compare-cold]
+        [--log FILE] [--tracks NAME,...] [--max-passes N] [--compare-cold] [--against REV]
 
 ``--log`` appends one JSON line per pass as it finishes (a long run can be watched;
 ``--from-log FILE`` summarises one, also a partial one);
 ``--json`` prints the summary as one JSON object; otherwise the README table (markdown).
-``--compare-cold`` plans every pass twice, back to back in alternating order, with the
-receding windows warm-started (``PlannerConfig.warm_start``, the default) and cold, and
-summarises each (``{"warm": ..., "cold": ...}``).
+``--compare-cold`` plans every pass also with the receding windows cold-started
+(``PlannerConfig.warm_start=False``), ``--against REV`` also with ``formation.py`` at git
+revision REV (:func:`planner_ab.formation_at`), one after the other in rotating order
+(compare within one run); the summary then holds one block per variant (``{"warm": ...,
+"cold": ..., REV: ...}``).
 Tracks without a time column get ``assume_speed_m_s=ASSUMED_SPEED_M_S``.
 """
 
@@ -107,11 +109,12 @@ def limit_breaks(plan) -> int:
     return breaks
 
 
-def plan_one(traj, fixes, vehicles, config) -> dict:
-    """Followability, plan, and what the CLI would report, for one trajectory."""
+def plan_one(traj, fixes, vehicles, config, plan_fn=plan_formation) -> dict:
+    """Followability, plan (by ``plan_fn``), and what the CLI would report, for one
+    trajectory."""
     tic = time.perf_counter()
     spans = followable_spans(traj, vehicles, fixes=fixes)
-    plan = plan_formation(traj, vehicles, config=config, spans=spans)
+    plan = plan_fn(traj, vehicles, config=config, spans=spans)
     report = plan.span_report()
     unfollowable = Counter()
     for s in report:
@@ -183,31 +186,45 @@ def load_cached(path: str):
     return load(Path(path))
 
 
-def run_job(job: tuple) -> dict:
-    """One pass (``("real", path, pass index, warm)``) or field (``("synthetic", seed,
-    warm)``), ``warm``: ``PlannerConfig.warm_start``."""
-    vehicles = preset("full-scale")
+@functools.lru_cache(maxsize=2)
+def planner(variant: str):
+    """(plan_formation, PlannerConfig) of a variant: ``"warm"`` (this tree), ``"cold"``
+    (this tree, ``warm_start=False``) or a git revision's ``formation.py``."""
     window, commit = WINDOWS_M["full-scale"]
-    *job, warm = job
-    config = PlannerConfig(window_m=window, commit_m=commit, warm_start=warm)
+    if variant in ("warm", "cold"):
+        cfg = PlannerConfig(window_m=window, commit_m=commit, warm_start=variant == "warm")
+        return plan_formation, cfg
+    from planner_ab import formation_at
+
+    module = formation_at(variant)
+    return module.plan_formation, module.PlannerConfig(window_m=window, commit_m=commit)
+
+
+def run_job(job: tuple) -> dict:
+    """One pass (``("real", path, pass index, variant)``) or field (``("synthetic", seed,
+    variant)``), planned by :func:`planner` ``(variant)``."""
+    vehicles = preset("full-scale")
+    *job, variant = job
+    plan_fn, config = planner(variant)
     if job[0] == "real":
         _, path, index = job
 
         def one():
             track, _ = load_cached(path)
             chosen = track.select(pass_index=index)
-            return plan_one(chosen.trajectory(), (chosen.t, chosen.xy), vehicles, config)
+            fixes = (chosen.t, chosen.xy)
+            return plan_one(chosen.trajectory(), fixes, vehicles, config, plan_fn)
 
         assumed = load_cached(path)[1]
-        record = {"set": "real", "source": Path(path).name, "pass": index, "warm_start": warm}
+        record = {"set": "real", "source": Path(path).name, "pass": index, "variant": variant}
         return {**record, "assumed_speed_m_s": assumed, **guarded(one)}
     seed = job[1]
 
     def field():
         f = procedural_field(seed)
-        return plan_one(f.trajectory, (f.t, f.xy), vehicles, config)
+        return plan_one(f.trajectory, (f.t, f.xy), vehicles, config, plan_fn)
 
-    record = {"set": "synthetic", "source": f"seed {seed}", "pass": None, "warm_start": warm}
+    record = {"set": "synthetic", "source": f"seed {seed}", "pass": None, "variant": variant}
     return {**record, **guarded(field)}
 
 
@@ -218,8 +235,9 @@ def sweep(args) -> dict:
         n = sum(s.kind == "pass" for s in track.segments())
         jobs += [("real", str(path), i) for i in range(min(n, args.max_passes or n))]
     jobs += [("synthetic", seed) for seed in range(args.first_seed, args.first_seed + args.fields)]
-    starts = (True, False) if args.compare_cold else (True,)
-    jobs = [(*job, w) for i, job in enumerate(jobs) for w in starts[:: 1 - 2 * (i % 2)]]
+    variants = ["warm"] + ["cold"] * args.compare_cold + ([args.against] if args.against else [])
+    turn = [variants[i:] + variants[:i] for i in range(len(variants))]
+    jobs = [(*job, v) for i, job in enumerate(jobs) for v in turn[i % len(variants)]]
     log = open(args.log, "a") if args.log else None  # noqa: SIM115 - kept open for the run
     records = []
     with (
@@ -237,14 +255,14 @@ def sweep(args) -> dict:
 
 
 def summaries(records: list[dict]) -> dict:
-    """:func:`summarise` of the records, or, when they hold both warm- and cold-started
-    plans, ``{"warm": ..., "cold": ...}``."""
+    """:func:`summarise` of the records, or, when they hold several variants
+    (``--compare-cold``, ``--against``), ``{"variants": {variant: summary}}``."""
     groups: dict[str, list] = {}
     for r in records:
-        groups.setdefault("warm" if r.get("warm_start", True) else "cold", []).append(r)
+        groups.setdefault(r.get("variant", "warm"), []).append(r)
     if len(groups) == 1:
         return summarise(records)
-    return {name: summarise(groups[name]) for name in ("warm", "cold")}
+    return {"variants": {name: summarise(rows) for name, rows in groups.items()}}
 
 
 def summarise(records: list[dict]) -> dict:
@@ -298,9 +316,10 @@ def summarise(records: list[dict]) -> dict:
 
 
 def markdown(summary: dict) -> str:
-    """The README table (one per start with ``--compare-cold``)."""
-    if "warm" in summary:
-        return "\n\n".join(f"{k} start:\n\n{markdown(summary[k])}" for k in ("warm", "cold"))
+    """The README table (one per variant with ``--compare-cold`` or ``--against``)."""
+    if "variants" in summary:
+        blocks = summary["variants"].items()
+        return "\n\n".join(f"{name}:\n\n{markdown(block)}" for name, block in blocks)
 
     def row(name: str, b: dict) -> str:
         frac = "-" if b["planned_frac"] is None else f"{b['planned_frac']:.3f}"
@@ -345,8 +364,9 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--from-log", metavar="FILE", help="summarise a --log file, plan nothing")
     parser.add_argument(
-        "--compare-cold", action="store_true", help="plan each pass warm- and cold-started"
+        "--compare-cold", action="store_true", help="also plan each pass cold-started"
     )
+    parser.add_argument("--against", metavar="REV", help="also with formation.py at git REV")
     args = parser.parse_args(argv)
     if args.from_log:
         records = [json.loads(line) for line in Path(args.from_log).read_text().splitlines()]

@@ -546,7 +546,7 @@ class CasadiSolver:
             if jac_c is not None:
                 jac, hess = jac_c, hess_c
         opts = {**opts, "hess_lag": hess, "jac_fg": jac}
-        return _BufferedNlp(ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
+        return _BufferedNlp(lambda: ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
 
     def heading_gradient(self, window: WindowSamples, fixed, x_free, theta) -> np.ndarray:
         """G = d theta / d x_free (N, len(x_free)) of the off-axle headings ``theta`` (N,)
@@ -618,6 +618,9 @@ class CasadiSolver:
         xs = out["x"].copy()
         prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
         status = solver.stats()["return_status"]
+        if status != "Solve_Succeeded":  # qpOASES would hot-start the next solve from here
+            with _quiet_stdout():
+                self._solvers[n_fixed, size] = _BufferedNlp(solver.make)
         return xs[:-1], float(xs[-1]), status
 
 
@@ -658,10 +661,13 @@ class _Buffered:
 
 
 class _BufferedNlp(_Buffered):
-    """An nlpsol Function called through its buffers (:class:`_Buffered`)."""
+    """An nlpsol Function called through its buffers (:class:`_Buffered`), made by ``make``
+    (kept to make a fresh one: its qpOASES hot-starts each solve from the last, and after a
+    failed solve that start fails the solves that follow)."""
 
-    def __init__(self, function):
-        super().__init__(function)
+    def __init__(self, make):
+        super().__init__(make())
+        self.make = make
         self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
         self.inputs["lbg"][:] = -np.inf
 
