@@ -546,7 +546,7 @@ class CasadiSolver:
             if jac_c is not None:
                 jac, hess = jac_c, hess_c
         opts = {**opts, "hess_lag": hess, "jac_fg": jac}
-        return _BufferedNlp(lambda: ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
+        return _BufferedNlp(ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
 
     def heading_gradient(self, window: WindowSamples, fixed, x_free, theta) -> np.ndarray:
         """G = d theta / d x_free (N, len(x_free)) of the off-axle headings ``theta`` (N,)
@@ -618,9 +618,8 @@ class CasadiSolver:
         xs = out["x"].copy()
         prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
         status = solver.stats()["return_status"]
-        if status != "Solve_Succeeded":  # qpOASES would hot-start the next solve from here
-            with _quiet_stdout():
-                self._solvers[n_fixed, size] = _BufferedNlp(solver.make)
+        if status != "Solve_Succeeded":  # its qpOASES would hot-start the next solves from
+            solver.fresh_memory()  # the failed one, and fail them
         return xs[:-1], float(xs[-1]), status
 
 
@@ -638,21 +637,36 @@ class _Buffered:
 
     def __init__(self, function):
         self.function = function
-        self._buffer, self._eval = function.buffer()
-        self.inputs = {}
-        for i in range(function.n_in()):
-            self.inputs[function.name_in(i)] = array = np.zeros(function.nnz_in(i))
+        f = function
+        self.inputs = {f.name_in(i): np.zeros(f.nnz_in(i)) for i in range(f.n_in())}
+        self.outputs = {f.name_out(i): np.zeros(f.nnz_out(i)) for i in range(f.n_out())}
+        self._retired: list = []  # buffers whose memories must not be handed out again
+        self._stale = False
+        self._bind()
+
+    def _bind(self) -> None:
+        """A buffer (and a memory of the function's) that reads and writes the arrays."""
+        self._buffer, self._eval = self.function.buffer()
+        for i, array in enumerate(self.inputs.values()):
             self._buffer.set_arg(i, memoryview(array))
-        self.outputs = {}
-        for i in range(function.n_out()):
-            self.outputs[function.name_out(i)] = array = np.zeros(function.nnz_out(i))
+        for i, array in enumerate(self.outputs.values()):
             self._buffer.set_res(i, memoryview(array))
+
+    def fresh_memory(self) -> None:
+        """Evaluate from a new memory of the function from the next call on (the old one
+        stays checked out, so that no later buffer is handed its state; :meth:`stats`
+        still reports its last evaluation until then)."""
+        self._stale = True
 
     def __call__(self, **inputs) -> dict:
         """Evaluate with ``inputs`` (arrays, raveled column-major as CasADi's) changed from
         the last call; the outputs are this object's arrays, overwritten by the next call."""
         for name, value in inputs.items():
             self.inputs[name][:] = np.ravel(value)
+        if self._stale:
+            self._retired.append(self._buffer)
+            self._bind()
+            self._stale = False
         self._eval()
         return self.outputs
 
@@ -661,13 +675,10 @@ class _Buffered:
 
 
 class _BufferedNlp(_Buffered):
-    """An nlpsol Function called through its buffers (:class:`_Buffered`), made by ``make``
-    (kept to make a fresh one: its qpOASES hot-starts each solve from the last, and after a
-    failed solve that start fails the solves that follow)."""
+    """An nlpsol Function called through its buffers (:class:`_Buffered`)."""
 
-    def __init__(self, make):
-        super().__init__(make())
-        self.make = make
+    def __init__(self, function):
+        super().__init__(function)
         self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
         self.inputs["lbg"][:] = -np.inf
 
