@@ -1,12 +1,15 @@
 """The receding windows' warm start (formation.warm_start, PlannerConfig.warm_start)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from graincart.field import load_track
 from graincart.field.synthetic import default_trajectory
 from graincart.planners import formation as FM
 from graincart.planners.formation import shift_polynomial, warm_start
-from graincart.vehicles import full_scale
+from graincart.vehicles import full_scale, preset
 
 
 def _values(coeffs, tau):
@@ -81,3 +84,27 @@ def test_a_failed_warm_solve_falls_back_to_the_zero_start(monkeypatch):
     assert plan.feasible and {w.attempt for w in plan.windows} == {"cold"}
     for a, b in zip(plan.windows, cold.windows, strict=True):
         np.testing.assert_allclose(a.coeffs, b.coeffs, rtol=1e-6, atol=1e-9)
+
+
+TRACKS = Path(__file__).resolve().parents[2] / "shared" / "data" / "tracks"
+
+
+def test_a_failed_solve_does_not_fail_the_windows_after_it():
+    """FarmerI 2016 pass 7: the window at 50 m cannot keep the first one's curvature (its
+    C2 solves fail, C1 holds). qpOASES hot-starts each QP from the last one; from the
+    failed solves' state the next windows' C2 solves failed as well, warm or cold, so
+    every later window lost its C2 junction. From a fresh memory they hold C2, warm."""
+    path = TRACKS / "FarmerI_YE_YLD_2016_henrys.zip"
+    if not path.exists():
+        pytest.skip(f"../shared/data not found: {path}")
+    chosen = load_track(path, assume_speed_m_s=2.0).select(pass_index=7)
+    traj = chosen.trajectory()
+    t_grid = traj.sample_times(4000)
+    s0 = float(traj.sigma(traj.t_start)[0])
+    part = traj.window(traj.t_start, float(np.interp(s0 + 260.0, traj.sigma(t_grid), t_grid)))
+    config = FM.PlannerConfig(window_m=100.0, commit_m=50.0)
+    plan = FM.plan_formation(part, preset("full-scale"), config=config)
+    assert plan.feasible
+    kept = [(w.attempt, w.continuity) for w in plan.windows]
+    assert kept[1] == ("cold", 1)  # C2 fails here: the failed solves come first
+    assert kept[2:] == [("warm", 2)] * (len(kept) - 2) and len(kept) >= 4
