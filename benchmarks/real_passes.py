@@ -16,11 +16,16 @@ planner's check) every ``CHECK_DT`` seconds: steering, hitch, spout, deviation a
 circle pair against the clearance margin.
 
     python benchmarks/real_passes.py [--data ../shared/data] [--fields 10] [--json]
-        [--log FILE] [--tracks NAME,...] [--max-passes N]
+        [--log FILE] [--tracks NAME,...] [--max-passes N] [--compare-cold] [--against REV]
 
 ``--log`` appends one JSON line per pass as it finishes (a long run can be watched;
 ``--from-log FILE`` summarises one, also a partial one);
 ``--json`` prints the summary as one JSON object; otherwise the README table (markdown).
+``--compare-cold`` plans every pass also with the receding windows cold-started
+(``PlannerConfig.warm_start=False``), ``--against REV`` also with ``formation.py`` at git
+revision REV (:func:`planner_ab.formation_at`), one after the other in rotating order
+(compare within one run); the summary then holds one block per variant (``{"warm": ...,
+"cold": ..., REV: ...}``).
 Tracks without a time column get ``assume_speed_m_s=ASSUMED_SPEED_M_S``.
 """
 
@@ -104,11 +109,12 @@ def limit_breaks(plan) -> int:
     return breaks
 
 
-def plan_one(traj, fixes, vehicles, config) -> dict:
-    """Followability, plan, and what the CLI would report, for one trajectory."""
+def plan_one(traj, fixes, vehicles, config, plan_fn=plan_formation) -> dict:
+    """Followability, plan (by ``plan_fn``), and what the CLI would report, for one
+    trajectory."""
     tic = time.perf_counter()
     spans = followable_spans(traj, vehicles, fixes=fixes)
-    plan = plan_formation(traj, vehicles, config=config, spans=spans)
+    plan = plan_fn(traj, vehicles, config=config, spans=spans)
     report = plan.span_report()
     unfollowable = Counter()
     for s in report:
@@ -126,6 +132,7 @@ def plan_one(traj, fixes, vehicles, config) -> dict:
             if s["followable"] and not s["feasible"]
         ],
         "window_solve_s": [w.solve_time_s for w in plan.windows if w.followable],
+        "attempts": dict(Counter(w.attempt for w in plan.windows if w.followable)),
         "exit": plan_exit_code(summary),
         "limit_breaks": limit_breaks(plan),
         "wall_s": time.perf_counter() - tic,
@@ -179,29 +186,46 @@ def load_cached(path: str):
     return load(Path(path))
 
 
-def run_job(job: tuple) -> dict:
-    """One pass (``("real", path, pass index)``) or field (``("synthetic", seed)``)."""
-    vehicles = preset("full-scale")
+@functools.lru_cache(maxsize=2)
+def planner(variant: str):
+    """(plan_formation, PlannerConfig) of a variant: ``"warm"`` (this tree), ``"cold"``
+    (this tree, ``warm_start=False``) or a git revision's ``formation.py``."""
     window, commit = WINDOWS_M["full-scale"]
-    config = PlannerConfig(window_m=window, commit_m=commit)
+    if variant in ("warm", "cold"):
+        cfg = PlannerConfig(window_m=window, commit_m=commit, warm_start=variant == "warm")
+        return plan_formation, cfg
+    from planner_ab import formation_at
+
+    module = formation_at(variant)
+    return module.plan_formation, module.PlannerConfig(window_m=window, commit_m=commit)
+
+
+def run_job(job: tuple) -> dict:
+    """One pass (``("real", path, pass index, variant)``) or field (``("synthetic", seed,
+    variant)``), planned by :func:`planner` ``(variant)``."""
+    vehicles = preset("full-scale")
+    *job, variant = job
+    plan_fn, config = planner(variant)
     if job[0] == "real":
         _, path, index = job
 
         def one():
             track, _ = load_cached(path)
             chosen = track.select(pass_index=index)
-            return plan_one(chosen.trajectory(), (chosen.t, chosen.xy), vehicles, config)
+            fixes = (chosen.t, chosen.xy)
+            return plan_one(chosen.trajectory(), fixes, vehicles, config, plan_fn)
 
         assumed = load_cached(path)[1]
-        record = {"set": "real", "source": Path(path).name, "pass": index}
+        record = {"set": "real", "source": Path(path).name, "pass": index, "variant": variant}
         return {**record, "assumed_speed_m_s": assumed, **guarded(one)}
     seed = job[1]
 
     def field():
         f = procedural_field(seed)
-        return plan_one(f.trajectory, (f.t, f.xy), vehicles, config)
+        return plan_one(f.trajectory, (f.t, f.xy), vehicles, config, plan_fn)
 
-    return {"set": "synthetic", "source": f"seed {seed}", "pass": None, **guarded(field)}
+    record = {"set": "synthetic", "source": f"seed {seed}", "pass": None, "variant": variant}
+    return {**record, **guarded(field)}
 
 
 def sweep(args) -> dict:
@@ -211,6 +235,9 @@ def sweep(args) -> dict:
         n = sum(s.kind == "pass" for s in track.segments())
         jobs += [("real", str(path), i) for i in range(min(n, args.max_passes or n))]
     jobs += [("synthetic", seed) for seed in range(args.first_seed, args.first_seed + args.fields)]
+    variants = ["warm"] + ["cold"] * args.compare_cold + ([args.against] if args.against else [])
+    turn = [variants[i:] + variants[:i] for i in range(len(variants))]
+    jobs = [(*job, v) for i, job in enumerate(jobs) for v in turn[i % len(variants)]]
     log = open(args.log, "a") if args.log else None  # noqa: SIM115 - kept open for the run
     records = []
     with (
@@ -224,7 +251,18 @@ def sweep(args) -> dict:
                 log.flush()
     if log:
         log.close()
-    return summarise(records)
+    return summaries(records)
+
+
+def summaries(records: list[dict]) -> dict:
+    """:func:`summarise` of the records, or, when they hold several variants
+    (``--compare-cold``, ``--against``), ``{"variants": {variant: summary}}``."""
+    groups: dict[str, list] = {}
+    for r in records:
+        groups.setdefault(r.get("variant", "warm"), []).append(r)
+    if len(groups) == 1:
+        return summarise(records)
+    return {"variants": {name: summarise(rows) for name, rows in groups.items()}}
 
 
 def summarise(records: list[dict]) -> dict:
@@ -257,6 +295,8 @@ def summarise(records: list[dict]) -> dict:
             "windows": int(solves.size),
             "window_solve_median_s": float(np.median(solves)) if solves.size else None,
             "window_solve_p95_s": float(np.percentile(solves, 95)) if solves.size else None,
+            "window_solve_total_s": float(solves.sum()),
+            "attempts": dict(sum((Counter(r.get("attempts", {})) for r in ok), Counter())),
         }
 
     sources = sorted({(r["set"], r["source"]) for r in records})
@@ -276,7 +316,10 @@ def summarise(records: list[dict]) -> dict:
 
 
 def markdown(summary: dict) -> str:
-    """The README table."""
+    """The README table (one per variant with ``--compare-cold`` or ``--against``)."""
+    if "variants" in summary:
+        blocks = summary["variants"].items()
+        return "\n\n".join(f"{name}:\n\n{markdown(block)}" for name, block in blocks)
 
     def row(name: str, b: dict) -> str:
         frac = "-" if b["planned_frac"] is None else f"{b['planned_frac']:.3f}"
@@ -320,10 +363,14 @@ def main(argv=None) -> int:
     parser.add_argument("--log", help="append one JSON line per pass to this file")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--from-log", metavar="FILE", help="summarise a --log file, plan nothing")
+    parser.add_argument(
+        "--compare-cold", action="store_true", help="also plan each pass cold-started"
+    )
+    parser.add_argument("--against", metavar="REV", help="also with formation.py at git REV")
     args = parser.parse_args(argv)
     if args.from_log:
         records = [json.loads(line) for line in Path(args.from_log).read_text().splitlines()]
-        summary = summarise(records)
+        summary = summaries(records)
         print(json.dumps(summary, indent=1) if args.json else markdown(summary))
         return 0
     if not (Path(args.data) / "tracks").is_dir():
