@@ -154,6 +154,31 @@ def test_a_full_combine_with_no_cart_stops_and_waits():
     assert ("combine", 0, "idle") in [(k, i, st) for _, k, i, st in world.log]
 
 
+@pytest.mark.parametrize("tank_kg, leaves", [(0.0, True), (500.0, False)])
+def test_a_finished_combine_with_an_empty_tank_leaves_the_field(tank_kg, leaves):
+    def collisions(tank_kg):
+        world = World(
+            preset("full-scale"),
+            [straight(duration=20.0)],  # ends at x = 40 m
+            cart_starts=((-30.0, 0.0, 0.0),),  # behind; then it drives through where it ends
+            initial_tank_fill=0.0,
+            unload_start_s=math.inf,
+            crop=grid(yield_kg_m2=0.0),
+        )
+        world.reset(0)
+        world.combines[0].tank_kg = tank_kg
+        for _ in range(250):  # the combine reaches its end at 20 s
+            world.step_fleet([(0.0, 0.0)], [1.0])
+        for _ in range(300):
+            world.step_fleet([(3.0, 0.0)], [1.0])
+        assert world.carts[0].tr[0] > 50.0 or not leaves
+        return world.combines[0].gone, world.state().collisions
+
+    gone, hits = collisions(tank_kg)
+    assert gone == leaves
+    assert (hits == 0) == leaves
+
+
 def test_unloading_on_the_go_keeps_the_combine_harvesting_and_conserves_grain():
     vehicles = preset("full-scale").with_(combine={"tank_capacity_kg": 2000.0})
     world = World(

@@ -351,7 +351,7 @@ class FleetController:
         w = self.world
         others = [xy for k, u in enumerate(w.carts) if k != skip for xy in (u.tr[:2], u.ka[:2])]
         if combines:  # the corners of its body and header
-            for c in w.combines:
+            for c in (c for c in w.combines if not c.gone):
                 x, y, th = c.pose
                 cs, sn = math.cos(th), math.sin(th)
                 others += [(x + cs * a - sn * b, y + sn * a + cs * b) for a, b in self._outline]
@@ -655,15 +655,16 @@ class FleetController:
         self.world.set_cart_state(j, state)
         self.plans[j].since = self.world.time_s
 
-    def _combine_xy(self) -> list[tuple[float, float]]:
-        return [c.pose[:2] for c in self.world.combines]
+    def _combine_xy(self, skip: int | None = None) -> list[tuple[float, float]]:
+        """Where the combines in the field but ``skip`` are [m]."""
+        return [c.pose[:2] for i, c in enumerate(self.world.combines) if i != skip and not c.gone]
 
     def _plan(self, j: int, goal) -> bool:
         """A path for cart j to ``goal`` (x, y, ...); False (and the cart waits) if none."""
         plan, unit = self.plans[j], self.world.carts[j]
         if self.world.time_s - plan.failed_at < self.config.retry_s:
             return False
-        combines = [xy for i, xy in enumerate(self._combine_xy()) if i != plan.combine]
+        combines = self._combine_xy(skip=plan.combine)
         if plan.combine is not None:
             combines.append(self.world.combines[plan.combine].pose[:2])
         near = 2.0 * self.config.cart_keepout_m  # closer carts: the yield rules, not routes

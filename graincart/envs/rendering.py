@@ -443,7 +443,7 @@ class FleetRenderer(_Canvas):
             pg.draw.rect(surf, colour, (x - half, y - half / 2, 2 * half, half))
         c, o = self.vehicles.combine, self._outlines
         auger = np.array([[c.auger_pivot_x, c.auger_pivot_y], [c.spout_x, c.spout_y]])
-        for unit in w.combines:
+        for unit in (u for u in w.combines if not u.gone):  # gone: left the field
             self._polygon(o["combine"]["header"], unit.pose, HEADER)
             self._polygon(o["combine"]["body"], unit.pose, COMBINE)
             if unit.flowing:

@@ -161,7 +161,7 @@ class CollisionShield:
         pairs = []
         for a in range(len(centres)):
             for b in range(max(a + 1, n_c), len(centres)):
-                if still[a] and still[b]:
+                if (still[a] and still[b]) or (a < n_c and w.combines[a].gone):
                     continue
                 far = reach[a] + reach[b] + (speeds[a] + speeds[b]) * horizon + self.margin_m
                 if math.dist(centres[a], centres[b]) < far:

@@ -39,8 +39,10 @@ Model (every substep of ``h = control_dt / physics_substeps`` seconds):
   :attr:`World.log` with the combines' derived states); a cart ``dumping`` within reach of
   a :class:`Truck` unloads into it; a full truck is swapped after ``swap_s``. With a
   :class:`~graincart.envs.crop.CropGrid` the headers cut its cells (the tanks fill with
-  their yield), a full combine stops and waits (idle time), and wheels on standing crop
-  count crop run over. ``tanks + carts + trucks + spilled == initial tanks + harvested``.
+  their yield), a full combine stops and waits (idle time), a combine at its route end
+  with an empty tank leaves the field (its shapes leave the Space, ``gone``), and wheels
+  on standing crop count crop run over.
+  ``tanks + carts + trucks + spilled == initial tanks + harvested``.
 * **Disturbances** (off by default): GNSS noise on the *observed* combine and tractor
   positions (:attr:`WorldState.gnss`), an actuation delay of whole control periods, and a
   wheel-slip factor that scales traction and side friction down. Randomness comes only
@@ -468,6 +470,8 @@ class _Combine:
         self.vel = (0.0, 0.0, 0.0)
         self.held = False
         self.flowing = False
+        self.gone = False
+        """Left the field: at its route end with an empty tank (a crop grid's world)."""
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items() if k != "cp"}  # cffi pointers: no
@@ -725,6 +729,7 @@ class World:
             unit.cp = unit.body._body
             shapes = [pymunk.Poly(unit.body, outline[k].tolist()) for k in ("body", "header")]
             shapes[0].collision_type, shapes[1].collision_type = COMBINE_BODY, COMBINE_HEADER
+            unit.shapes = shapes
             bodies.append((unit.body, shapes))
 
         box_x = (tr.body_front - tr.body_rear) / 2.0
@@ -1025,6 +1030,9 @@ class World:
             if state != unit.state:
                 unit.state = state
                 self._record("combine", i, state)
+            if state == "done" and unit.tank_kg < 1.0 and not unit.gone:
+                self._space.remove(*unit.shapes)  # finished and emptied: it leaves the field
+                unit.gone = True
 
     # ------------------------------------------------------------------ physics
     def _place_combine(
@@ -1245,7 +1253,9 @@ class World:
             pose, row = unit.pose, []
             for j, target in enumerate(self.carts):
                 tr = target.tr
-                if far and (d := math.hypot(pose[0] - tr[0], pose[1] - tr[1])) > FAR_PAIR_M:
+                if unit.gone:
+                    gap = math.inf
+                elif far and (d := math.hypot(pose[0] - tr[0], pose[1] - tr[1])) > FAR_PAIR_M:
                     gap = d - FAR_PAIR_M / 2.0  # a lower bound on the gap
                 else:
                     gap = clearance(pose, tr[:3], target.ka[:3])
