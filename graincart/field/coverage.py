@@ -1056,21 +1056,19 @@ def _casing_routes(
                 return False
         return True
 
+    def circle_hole(c, hole) -> None:
+        """Combine ``c`` drives the rings round ``hole`` (the nearer way) next."""
+        c.pose, c.ring_xy = _drive_rings(
+            c.segments, c.pose, c.holes.pop(hole), rings, radius, c.in_field, either_way=True
+        )
+        c.advance(ring_done)
+
     while remaining or any(c.holes for c in fleet):
         c = min((c for c in fleet if remaining or c.holes), key=lambda c: (c.clock, c.index))
         here = None if c.pose is None else Point(c.pose[:2])
         near = [h for h, ks in c.holes.items() if _gap(rings[ks[0]], here) <= 1.5 * width]
         if c.holes and (near or not remaining):
-            c.pose, c.ring_xy = _drive_rings(
-                c.segments,
-                c.pose,
-                c.holes.pop((near or list(c.holes))[0]),
-                rings,
-                radius,
-                c.in_field,
-                either_way=True,
-            )
-            c.advance(ring_done)
+            circle_hole(c, (near or list(c.holes))[0])
             continue
         for j, (_, ended, _) in cut.items():
             if j not in c.turns_over and ended + LEAD_M <= c.clock:
@@ -1114,16 +1112,7 @@ def _casing_routes(
             if picked is not None:
                 break
         if picked is None:
-            c.pose, c.ring_xy = _drive_rings(
-                c.segments,
-                c.pose,
-                c.holes.pop(next(iter(c.holes))),
-                rings,
-                radius,
-                c.in_field,
-                either_way=True,
-            )
-            c.advance(ring_done)
+            circle_hole(c, next(iter(c.holes)))
             continue
         k, c.pose = picked[0], _end_pose(c.segments[-1].xy)
         c.ring_xy = None
