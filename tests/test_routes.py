@@ -162,3 +162,17 @@ def test_grid_graph_gives_8_connected_shortest_paths_over_free_cells():
         expected[i * 17 + j] = d
     assert np.allclose(dist, expected)
     assert np.isfinite(dist).sum() > 20  # the random grid does connect a good part
+
+
+def test_grid_graph_joins_exactly_the_8_connected_components():
+    """CartRoutes skips the search where ndimage.label says start and goal lie apart."""
+    from scipy import ndimage
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        free = rng.random((30, 40)) < rng.uniform(0.4, 0.8)
+        labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))
+        a, b = rng.choice(np.flatnonzero(free.ravel()), 2, replace=False)
+        reached = np.isfinite(dijkstra(grid_graph(free, 1.0), directed=False, indices=a)[b])
+        assert reached == (labels.ravel()[a] == labels.ravel()[b])

@@ -209,6 +209,9 @@ class CartRoutes:
         gi, gj = goal[0] - i0, goal[1] - j0
         si, sj = ni[si, sj], nj[si, sj]
         gi, gj = ni[gi, gj], nj[gi, gj]
+        labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))  # 8-connected
+        if labels[si, sj] != labels[gi, gj]:
+            return None  # apart: no path (found without building the graph)
         graph = grid_graph(free, self.cell)
         src, dst = si * nx + sj, gi * nx + gj
         dist, pred = dijkstra(graph, directed=False, indices=src, return_predecessors=True)
