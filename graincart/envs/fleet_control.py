@@ -374,22 +374,27 @@ class FleetController:
                 return k
         return None
 
-    def _room_behind(self, j: int) -> bool:
-        """Whether cart j has room to reverse: the 4 m behind its bin are off standing crop
-        and holes, ``clearance_m`` + 2 m from the other rigs and combines."""
+    def _strip_clear(self, j: int, pose, along: np.ndarray) -> bool:
+        """Whether a strip of cart j's body width, at distances ``along`` [m] on the x axis of
+        ``pose`` (x, y, theta), is off standing crop and holes and ``clearance_m`` + 2 m from
+        the other rigs and the combines."""
         w, cfg = self.world, self.config
-        unit, cart = w.carts[j], w.vehicles.cart
-        xk, yk, tk = unit.ka[:3]
-        rear = w._bcx - 0.5 * cart.bin_length
-        backs = rear - np.arange(0.0, 4.0 + 1e-9, 1.0)
-        lateral = np.linspace(-0.5 * cart.body_width, 0.5 * cart.body_width, 3)
-        b, lat = np.meshgrid(backs, lateral)
+        x, y, th = pose
+        half = 0.5 * w.vehicles.cart.body_width
+        a, b = np.meshgrid(along, np.linspace(-half, half, 3))
         pts = np.c_[
-            (xk + b * math.cos(tk) - lat * math.sin(tk)).ravel(),
-            (yk + b * math.sin(tk) + lat * math.cos(tk)).ravel(),
+            (x + a * math.cos(th) - b * math.sin(th)).ravel(),
+            (y + a * math.sin(th) + b * math.cos(th)).ravel(),
         ]
-        gap = 0.5 * cart.body_width + cfg.clearance_m + 2.0
+        gap = half + cfg.clearance_m + 2.0
         return bool(w.crop.free_points(pts).all()) and self._clear_of_rigs(pts, gap, j, True)
+
+    def _room_behind(self, j: int) -> bool:
+        """Whether cart j has room to reverse: the 4 m behind its bin are clear (see
+        :meth:`_strip_clear`)."""
+        w = self.world
+        rear = w._bcx - 0.5 * w.vehicles.cart.bin_length
+        return self._strip_clear(j, w.carts[j].ka[:3], rear - np.arange(0.0, 4.0 + 1e-9, 1.0))
 
     def _reverse(self, j: int) -> tuple[float, float]:
         """World (speed, turn) reversing cart j at ``reverse_speed_m_s``, its yaw rate
@@ -895,20 +900,12 @@ class FleetController:
         return self._command(max(v, 1.0), v * kappa)
 
     def _room_ahead(self, j: int) -> bool:
-        """Whether the ``lookahead_m`` + 4 m in front of tractor j are off standing crop and
-        holes and ``clearance_m`` + 2 m from the other rigs and the combines."""
-        w, cfg = self.world, self.config
-        x, y, th = w.carts[j].tr[:3]
+        """Whether the ``lookahead_m`` + 4 m in front of tractor j are clear (see
+        :meth:`_strip_clear`)."""
+        w = self.world
         front = w.vehicles.tractor.body_front
-        along = front + np.arange(0.0, cfg.lookahead_m + 4.0 + 1e-9, 1.0)
-        half = 0.5 * w.vehicles.cart.body_width
-        a, b = np.meshgrid(along, np.linspace(-half, half, 3))
-        pts = np.c_[
-            (x + a * math.cos(th) - b * math.sin(th)).ravel(),
-            (y + a * math.sin(th) + b * math.cos(th)).ravel(),
-        ]
-        gap = half + cfg.clearance_m + 2.0
-        return bool(w.crop.free_points(pts).all()) and self._clear_of_rigs(pts, gap, j, True)
+        along = front + np.arange(0.0, self.config.lookahead_m + 4.0 + 1e-9, 1.0)
+        return self._strip_clear(j, w.carts[j].tr[:3], along)
 
     def _room_to_turn(self, pose, side: float) -> bool:
         """Whether a rig at ``pose`` can turn round (half a circle of ``turn_radius_m`` to

@@ -22,17 +22,11 @@ import math
 
 import numpy as np
 
-from graincart.envs.world import World
+from graincart.envs.world import World, axis_box
 
 CLOSING_TOLERANCE_M = 0.02
 """A pair's predicted gap must fall this much below its gap now to count as closing [m]
 (moving along a standing vehicle keeps the gap to within the rollout's error)."""
-
-
-def _rectangle(corners: np.ndarray) -> np.ndarray:
-    """(centre x, centre y, half length, half width) of an axis-aligned (4, 2) rectangle."""
-    lo, hi = corners.min(axis=0), corners.max(axis=0)
-    return np.r_[(lo + hi) / 2.0, (hi - lo) / 2.0]
 
 
 _CORNERS = np.array([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
@@ -40,7 +34,8 @@ _CORNERS = np.array([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
 
 def _corner_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
     """(N, K) smallest signed distances [m] from the corners of rectangles a to rectangles b;
-    poses (N, K, 3) of the rectangles' frames, boxes (N, 4) as :func:`_rectangle`."""
+    poses (N, K, 3) of the rectangles' frames, boxes (N, 4) as
+    :func:`~graincart.envs.world.axis_box`."""
     lx = box_a[:, None, 0] + _CORNERS[None, :, 0] * box_a[:, None, 2]  # (N, 4)
     ly = box_a[:, None, 1] + _CORNERS[None, :, 1] * box_a[:, None, 3]
     ca, sa = np.cos(pose_a[..., 2])[..., None], np.sin(pose_a[..., 2])[..., None]  # (N, K, 1)
@@ -93,9 +88,9 @@ class CollisionShield:
         self._released_until: dict[int, float] = {}
         self.times = np.arange(step_s, horizon_s + 1e-9, step_s)
         combine = v.combine.outline()
-        self._boxes_combine = np.array([_rectangle(combine["body"]), _rectangle(combine["header"])])
+        self._boxes_combine = np.array([axis_box(combine["body"]), axis_box(combine["header"])])
         self._boxes_rig = np.array(
-            [_rectangle(v.tractor.outline()["body"]), _rectangle(v.cart.outline()["bin"])]
+            [axis_box(v.tractor.outline()["body"]), axis_box(v.cart.outline()["bin"])]
         )
         self._reach_combine = max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_combine)
         self._reach_rig = v.cart.hitch_length + v.hitch_offset
@@ -328,21 +323,17 @@ class CollisionShield:
         lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
         back = -min(1.0, w.vehicles.tractor.max_reverse_speed)
         moves = [(back, 0.0), (1.0, 0.0), (1.0, lock), (1.0, -lock)]
-        clear = [
-            move
-            for move in moves
-            if not self._conflicts(mine, {**poses, k: self._rig_poses(j, move)})
-        ]
+        paths = {move: self._rig_poses(j, move) for move in moves}
+        clear = [move for move in moves if not self._conflicts(mine, {**poses, k: paths[move]})]
         crop = w.crop
         for move in clear:
-            path = self._rig_poses(j, move)
-            if crop is None or crop.free_points(path[:, :, :2].reshape(-1, 2)).all():
+            if crop is None or crop.free_points(paths[move][:, :, :2].reshape(-1, 2)).all():
                 break  # off standing crop and holes, where there is such a move
         else:
             if not clear:
                 return
             move = clear[0]
-        commands[j], poses[k] = move, self._rig_poses(j, move)
+        commands[j], poses[k] = move, paths[move]
         self._escaping[j] = (move, tuple(w.carts[j].tr[:2]))
         self.escapes += 1
 

@@ -325,7 +325,7 @@ class _Contacts:
                 self.open_by_unit[j] -= 1
 
 
-def _box(corners: np.ndarray) -> tuple[float, float, float, float]:
+def axis_box(corners: np.ndarray) -> tuple[float, float, float, float]:
     """(centre x, centre y, half length, half width) of an axis-aligned rectangle."""
     lo, hi = corners.min(axis=0), corners.max(axis=0)
     return (*((lo + hi) / 2.0).tolist(), *((hi - lo) / 2.0).tolist())
@@ -333,7 +333,7 @@ def _box(corners: np.ndarray) -> tuple[float, float, float, float]:
 
 def _gap(points, c, s, tx, ty, box, best: float) -> float:
     """Smallest of ``best`` and the signed distances from ``points`` (rotated by (c, s),
-    shifted by (tx, ty)) to ``box`` (see :func:`_box`) [m]."""
+    shifted by (tx, ty)) to ``box`` (see :func:`axis_box`) [m]."""
     cx, cy, hx, hy = box
     for px, py in points:
         ex = abs(c * px - s * py + tx - cx) - hx
@@ -362,10 +362,10 @@ class _Clearance:
     def __init__(self, vehicles: VehicleSet):
         co = vehicles.combine.outline()
         self._fixed = tuple(
-            (tuple(map(tuple, r.tolist())), _box(r)) for r in (co["body"], co["header"])
+            (tuple(map(tuple, r.tolist())), axis_box(r)) for r in (co["body"], co["header"])
         )
         self._moving = tuple(
-            (tuple(map(tuple, r.tolist())), _box(r), math.hypot(*_box(r)[2:]))
+            (tuple(map(tuple, r.tolist())), axis_box(r), math.hypot(*axis_box(r)[2:]))
             for r in (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
         )
 
