@@ -159,3 +159,39 @@ def test_a_reversing_rig_steers_its_hitch_back_to_straight():
     backed = float(np.hypot(*(np.array(unit.tr[:2]) - start)))
     speed = controller.config.reverse_speed_m_s
     assert 0.7 * speed * 15.0 < backed < 1.05 * speed * 15.0
+
+
+def test_a_rig_in_a_bay_too_small_for_a_u_turn_turns_round_in_physics_off_the_crop():
+    # Standing crop everywhere but a harvested bay 20 m wide round the cart, its path
+    # leading back the way it faces: no forward U-turn fits (8 m radius), so the baseline
+    # plans a multi-point turn and drives it, each move's law in the physics, and ends on
+    # its path's heading with no crop run over and no contact.
+    field = Field(shapely.box(0.0, 0.0, 300.0, 160.0), "", (0.0, 0.0), "box 300 x 160 m", ())
+    world = build_fleet(field, combines=1, carts=1, seed=0).world
+    world.cart_starts = ((150.0, 80.0, 0.0),)  # mid-field
+    world.reset(0)
+    controller = FleetController(world)
+    unit = world.carts[0]
+    x, y, th = unit.tr[:3]
+    c, s = math.cos(th), math.sin(th)
+    crop = world.crop
+    assert crop.crop_run_over_m2 == 0.0
+    crop.cut((x - 30 * c, y - 30 * s, th), (x + 20 * c, y + 20 * s, th), 0.0, 10.0)
+    back = np.arange(0.0, 25.0, 1.0)
+    plan = controller.plans[0]
+    plan.path = np.c_[x - back * c, y - back * s]
+    plan.progress, plan.planned_at = 0, world.time_s
+    assert not controller._room_to_turn(unit.tr[:3], 1.0)
+    assert not controller._room_to_turn(unit.tr[:3], -1.0)
+    turn = None
+    for _ in range(1200):
+        command = controller._pursue(0, stop_at_end=False)
+        turn = turn or plan.turn
+        if plan.turn is None and controller.turns:
+            break
+        world.step_fleet([command], [0.0])
+    assert controller.turns == 1
+    assert any(direction < 0 for direction, _, _ in turn.moves)
+    assert abs(wrap_angle(unit.tr[2] - (th + math.pi))) < math.pi / 4
+    assert crop.crop_run_over_m2 == 0.0
+    assert world.state().collisions == 0

@@ -43,15 +43,19 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from graincart.envs.shield import CollisionShield
 from graincart.envs.world import World, wrap_angle
 from graincart.planners.routes import grid_graph
 from graincart.planners.tracking import SamsonGains, samson_control
+from graincart.planners.turns import Rig, curvature, footprint, plan_turn, rect_points
 
 DISPATCHERS = ("heuristic", "optimising")
 MOVING_M_S = 0.3
 """A cart slower than this [m/s] stands: others route round it instead of waiting."""
+TURN_HITCH = 0.7
+"""Share of the hitch limit a forward turn may reach (turning further would jackknife)."""
 
 
 @dataclass(frozen=True)
@@ -246,6 +250,11 @@ class _CartPlan:
         self.turning_at = -math.inf
         self.jam_since: float | None = None
         self.back_from: tuple[float, float] | None = None
+        self.turn = None
+        """The multi-point turn being driven (a :class:`~graincart.planners.turns.Turn`)."""
+        self.turn_move, self.turn_done_m, self.turn_at = 0, 0.0, (math.nan, math.nan)
+        self.turn_since, self.turn_failed_at = -math.inf, -math.inf
+        self.turn_path, self.turn_k = None, 0
 
 
 class FleetController:
@@ -278,8 +287,26 @@ class FleetController:
         self.calls: dict[int, float] = {}
         self._intake = [(0.0, 0.0)] * len(world.combines)
         self.route_failures = 0
+        self.turns = 0
+        """Multi-point turns started so far (a rig with no room to turn round)."""
         self._wait_check = [(-math.inf, False)] * len(world.combines)
         self._local = self._slot_local()
+        tractor, cart = v.tractor, v.cart
+        self._rig = Rig(
+            v.hitch_offset,
+            cart.hitch_length,
+            self.config.turn_radius_m,
+            TURN_HITCH * v.max_hitch,
+            rect_points(tractor.body_front, tractor.body_rear, 0.5 * tractor.body_width),
+            rect_points(cart.bin_front, cart.bin_rear, 0.5 * cart.body_width),
+        )
+        combine = v.combine
+        self._combine_points = np.vstack(
+            [
+                rect_points(combine.body_front, combine.body_rear, 0.5 * combine.body_width),
+                rect_points(combine.header_front, -combine.header_rear, 0.5 * combine.header_width),
+            ]
+        )
         outline = world.vehicles.combine.outline()
         self._outline = np.vstack([outline["body"], outline["header"]]).tolist()
         self._tracks = [
@@ -327,7 +354,7 @@ class FleetController:
         for i in range(len(w.combines)):
             if self._in_echelon(i):
                 scales[i] = 0.0  # keep its distance behind a combine on the ring outside
-        limit = 0.7 * w.vehicles.max_hitch
+        limit = TURN_HITCH * w.vehicles.max_hitch
         for j, (v, turn) in enumerate(commands):
             hitch = self._hitch(j)
             if v > 0.0 and abs(hitch) > limit and turn * hitch > 0.0:
@@ -853,6 +880,10 @@ class FleetController:
         """Pure pursuit of cart j's path; None once at its end (or near it, if it has got
         no nearer for ``stall_s``: the end lies inside the rig's turning circle)."""
         plan, unit, cfg = self.plans[j], self.world.carts[j], self.config
+        if plan.turn is not None:
+            out = self._turning(j)
+            if out is not None:
+                return out
         path = plan.path
         x, y, th = unit.tr[:3]
         d = np.hypot(path[:, 0] - x, path[:, 1] - y)
@@ -886,6 +917,9 @@ class FleetController:
             if not self._room_to_turn(unit.tr[:3], side):
                 side = -side
             if not self._room_to_turn(unit.tr[:3], side):
+                out = self._turn_round(j, k)
+                if out is not None:
+                    return out
                 if plan.stuck_since is None:
                     plan.stuck_since, plan.creep_from = now, (x, y)
                 if math.dist(plan.creep_from, (x, y)) < cfg.creep_m and self._room_ahead(j):
@@ -898,6 +932,87 @@ class FleetController:
             return self._command(v, side * v / self.config.turn_radius_m)
         plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
+
+    def _turn_round(self, j: int, k: int) -> tuple[float, float] | None:
+        """Start a multi-point turn (:func:`~graincart.planners.turns.plan_turn`) that
+        brings rig j onto its path 2 turning radii on from path point ``k``, over free
+        ground (off standing crop and holes, ``clearance_m`` from the other vehicles as they
+        stand); its first command, or None if there is none (tried again after
+        ``retry_s``)."""
+        w, plan, cfg = self.world, self.plans[j], self.config
+        now = w.time_s
+        if now - plan.turn_failed_at < cfg.retry_s:
+            return None
+        path = plan.path
+        along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path[k:], axis=0).T))]
+        target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
+        a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
+        goal = (*path[target], math.atan2(b[1] - a[1], b[0] - a[0]))
+        unit = w.carts[j]
+        start = (*unit.tr[:3], unit.ka[2])
+        turn = plan_turn(self._rig, start, goal, self._turn_free(j))
+        if turn is None or not turn.moves:
+            plan.turn_failed_at = now
+            return None
+        plan.turn, plan.turn_move, plan.turn_done_m = turn, 0, 0.0
+        plan.turn_at, plan.turn_since = tuple(unit.tr[:2]), now
+        plan.turn_path, plan.turn_k = path, target
+        self.turns += 1
+        return self._turning(j)
+
+    def _turn_free(self, j: int):
+        """The free-ground test of rig j's turn search: (n, 2) points [m] -> (n,) bool, off
+        standing crop and holes and more than ``clearance_m`` from every other vehicle's
+        footprint as it stands now."""
+        w = self.world
+        others = [np.empty((0, 2))]
+        for k, u in enumerate(w.carts):
+            if k != j:
+                others.append(footprint(self._rig, np.array([[*u.tr[:3], u.ka[2]]]))[0])
+        for c in w.combines:
+            if not c.gone:
+                x, y, th = c.pose
+                cs, sn = math.cos(th), math.sin(th)
+                p = self._combine_points
+                others.append(
+                    np.c_[x + cs * p[:, 0] - sn * p[:, 1], y + sn * p[:, 0] + cs * p[:, 1]]
+                )
+        points = np.vstack(others)
+        tree = cKDTree(points) if len(points) else None
+        gap, crop = self.config.clearance_m, w.crop
+
+        def free(pts: np.ndarray) -> np.ndarray:
+            ok = crop.free_points(pts)
+            if tree is not None:
+                ok &= np.isinf(tree.query(pts, distance_upper_bound=gap)[0])
+            return ok
+
+        return free
+
+    def _turning(self, j: int) -> tuple[float, float] | None:
+        """Rig j's command on its multi-point turn: each move's feedback law (as planned)
+        at 1.5 m/s forward or ``reverse_speed_m_s`` back, slowing to its end; None once the
+        turn is done or has overrun its time (then pursuit resumes at the turn's target)."""
+        w, plan, cfg = self.world, self.plans[j], self.config
+        unit, turn = w.carts[j], plan.turn
+        plan.turn_done_m += math.dist(unit.tr[:2], plan.turn_at)
+        plan.turn_at = tuple(unit.tr[:2])
+        moves = turn.moves
+        if plan.turn_move < len(moves) and plan.turn_done_m >= moves[plan.turn_move][2]:
+            plan.turn_move, plan.turn_done_m = plan.turn_move + 1, 0.0
+        overrun = w.time_s - plan.turn_since > 30.0 + 2.0 * sum(m[2] for m in moves)
+        if plan.turn_move >= len(moves) or overrun:
+            if plan.turn_path is plan.path:
+                plan.progress = plan.turn_k
+            plan.turn = None
+            return None
+        direction, steer, metres = moves[plan.turn_move]
+        kappa = float(curvature(self._rig, direction, steer, self._hitch(j)))
+        top = 1.5 if direction > 0 else cfg.reverse_speed_m_s
+        v = direction * min(top, 0.3 + math.sqrt(max(metres - plan.turn_done_m, 0.0)))
+        if w.vehicles.tractor_model == "car":
+            return v, math.atan(kappa * w.vehicles.tractor.wheelbase)
+        return v, v * kappa
 
     def _room_ahead(self, j: int) -> bool:
         """Whether the ``lookahead_m`` + 4 m in front of tractor j are clear (see

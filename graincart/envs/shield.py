@@ -315,8 +315,8 @@ class CollisionShield:
     def _escape(self, j: int, pairs, poses, commands) -> None:
         """Give braked cart j the first of the escape moves (straight back, straight on,
         or on at full lock either way, slowly) that conflicts with nothing (see
-        :meth:`_conflicts`) and keeps its tractor and cart off standing crop and holes, or
-        else the first that conflicts with nothing; it keeps standing if none does."""
+        :meth:`_conflicts`) and keeps its tractor and cart off standing crop and holes; it
+        keeps standing if none does."""
         w = self.world
         k = len(w.combines) + j
         mine = [pair for pair in pairs if k in pair]
@@ -324,15 +324,13 @@ class CollisionShield:
         back = -min(1.0, w.vehicles.tractor.max_reverse_speed)
         moves = [(back, 0.0), (1.0, 0.0), (1.0, lock), (1.0, -lock)]
         paths = {move: self._rig_poses(j, move) for move in moves}
-        clear = [move for move in moves if not self._conflicts(mine, {**poses, k: paths[move]})]
         crop = w.crop
-        for move in clear:
-            if crop is None or crop.free_points(paths[move][:, :, :2].reshape(-1, 2)).all():
-                break  # off standing crop and holes, where there is such a move
+        for move in moves:
+            off_crop = crop is None or crop.free_points(paths[move][:, :, :2].reshape(-1, 2)).all()
+            if off_crop and not self._conflicts(mine, {**poses, k: paths[move]}):
+                break
         else:
-            if not clear:
-                return
-            move = clear[0]
+            return
         commands[j], poses[k] = move, paths[move]
         self._escaping[j] = (move, tuple(w.carts[j].tr[:2]))
         self.escapes += 1

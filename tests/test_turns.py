@@ -1,0 +1,102 @@
+"""The multi-point turn search: found turns re-simulated move by move stay on free ground
+and end facing the target; where no turn exists it says so; the reverse law settles the
+hitch angle where it should."""
+
+import math
+
+import numpy as np
+import pytest
+
+from graincart.planners.turns import (
+    REVERSE,
+    REVERSE_PHI,
+    Rig,
+    advance,
+    footprint,
+    plan_turn,
+    rect_points,
+)
+from graincart.vehicles import preset
+
+
+def rig(turn_radius=8.0) -> Rig:
+    v = preset("full-scale")
+    tractor, cart = v.tractor, v.cart
+    return Rig(
+        v.hitch_offset,
+        cart.hitch_length,
+        turn_radius,
+        0.7 * v.max_hitch,
+        rect_points(tractor.body_front, tractor.body_rear, 0.5 * tractor.body_width),
+        rect_points(cart.bin_front, cart.bin_rear, 0.5 * cart.body_width),
+    )
+
+
+def region(*boxes):
+    """free(points): inside any of the boxes (x0, y0, x1, y1)."""
+
+    def free(pts):
+        x, y = np.asarray(pts).T
+        return np.any([(x > a) & (x < c) & (y > b) & (y < d) for a, b, c, d in boxes], axis=0)
+
+    return free
+
+
+def replay(r: Rig, start, turn, free):
+    """Re-simulate the turn's moves at a finer step; every sample's footprint free."""
+    state = np.asarray(start, float).reshape(1, 4)
+    for direction, steer, metres in turn.moves:
+        state, path = advance(r, state, direction, steer, metres)
+        fine = path.reshape(-1, 4)
+        assert free(footprint(r, fine).reshape(-1, 2)).all()
+        phi = (fine[:, 2] - fine[:, 3] + math.pi) % (2 * math.pi) - math.pi
+        assert np.abs(phi).max() <= r.max_hitch + 1e-9
+    return state[0]
+
+
+def arrived(state, target, reach=8.0, tol=math.pi / 4):
+    """Within reach of the target pose and heading its way."""
+    turned = (state[2] - target[2] + math.pi) % (2 * math.pi) - math.pi
+    return math.dist(state[:2], target[:2]) <= reach + 1e-9 and abs(turned) <= tol + 1e-9
+
+
+def test_in_a_lane_too_narrow_to_turn_the_rig_drives_on_to_the_headland_and_back():
+    r = rig()
+    free = region((-100.0, -5.0, 60.0, 5.0), (60.0, -40.0, 100.0, 40.0))  # lane, headland
+    start, target = (0.0, 0.0, 0.0, 0.0), (-30.0, 0.0, math.pi)
+    turn = plan_turn(r, start, target, free, max_cost_m=300.0)
+    assert turn is not None
+    end = replay(r, start, turn, free)
+    assert arrived(end, target)
+    assert turn.poses[:, 0].max() > 60.0  # it went out into the headland to turn
+
+
+def test_a_bay_too_small_for_a_u_turn_gets_a_turn_with_a_reverse():
+    r = rig()
+    free = region((-30.0, -9.0, 30.0, 9.0))  # 18 m wide: no forward U-turn at 8 m radius
+    start, target = (0.0, -4.0, 0.0, 0.0), (-10.0, 0.0, math.pi)
+    turn = plan_turn(r, start, target, free, max_cost_m=200.0)
+    assert turn is not None
+    assert any(direction == REVERSE for direction, _, _ in turn.moves)
+    end = replay(r, start, turn, free)
+    assert arrived(end, target)
+
+
+def test_a_closed_lane_has_no_turn():
+    r = rig()
+    free = region((-20.0, -4.0, 20.0, 4.0))
+    assert plan_turn(r, (0.0, 0.0, 0.0, 0.0), (-15.0, 0.0, math.pi), free) is None
+
+
+def test_a_rig_at_its_target_already_needs_no_moves():
+    turn = plan_turn(rig(), (0.0, 0.0, 0.0, 0.0), (5.0, 1.0, 0.2), region((-50, -50, 50, 50)))
+    assert turn is not None and turn.moves == []
+
+
+@pytest.mark.parametrize("steer", [0.0, 1.0, -1.0])
+def test_reversing_settles_the_hitch_angle_at_the_moves_target(steer):
+    r = rig()
+    state = np.array([[0.0, 0.0, 0.0, -0.3]])  # hitch angle 0.3 to start
+    end, _ = advance(r, state, REVERSE, steer, 40.0)
+    phi = end[0, 2] - end[0, 3]
+    assert phi == pytest.approx(steer * REVERSE_PHI, abs=0.02)
