@@ -100,3 +100,32 @@ def test_reversing_settles_the_hitch_angle_at_the_moves_target(steer):
     end, _ = advance(r, state, REVERSE, steer, 40.0)
     phi = end[0, 2] - end[0, 3]
     assert phi == pytest.approx(steer * REVERSE_PHI, abs=0.02)
+
+
+def crop_metres(r: Rig, start, moves, free) -> float:
+    """Metres of tractor travel with some of the footprint off ``free`` ground."""
+    state, metres = np.asarray(start, float).reshape(1, 4), 0.0
+    for direction, steer, length in moves:
+        state, path = advance(r, state, direction, steer, length)
+        fine = path.reshape(-1, 4)
+        hit = ~free(footprint(r, fine).reshape(-1, 2)).reshape(len(fine), -1).all(axis=1)
+        metres += float(hit.sum()) * length / len(fine)
+    return metres
+
+
+def test_a_boxed_in_rig_gets_a_turn_over_crop_and_less_of_it_as_crop_costs_more():
+    # A closed lane 8 m wide in standing crop: no turn stays off the crop. With the crop
+    # allowed at a cost, the search ends back in the lane on the target's heading; a dearer
+    # crop never buys a turn over more of it.
+    r = rig()
+    free = region((-20.0, -4.0, 20.0, 4.0))
+    field = region((-30.0, -30.0, 30.0, 30.0))
+    start, target = (0.0, 0.0, 0.0, 0.0), (-12.0, 0.0, math.pi)
+    metres = []
+    for cost in (2.0, 10.0):
+        turn = plan_turn(r, start, target, free, 600.0, open_ground=field, crop_cost_m=cost)
+        assert turn is not None
+        end = replay(r, start, turn, field)
+        assert arrived(end, target) and free(footprint(r, end[None])[0]).all()
+        metres.append(crop_metres(r, start, turn.moves, free))
+    assert 0.0 < metres[1] <= metres[0]

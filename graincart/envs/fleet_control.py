@@ -253,7 +253,9 @@ class _CartPlan:
         self.turn = None
         """The multi-point turn being driven (a :class:`~graincart.planners.turns.Turn`)."""
         self.turn_move, self.turn_done_m, self.turn_at = 0, 0.0, (math.nan, math.nan)
-        self.turn_since, self.turn_failed_at = -math.inf, -math.inf
+        self.turn_since = -math.inf
+        self.turn_failed_at = {False: -math.inf, True: -math.inf}
+        """When a turn search failed last, without and with crop allowed (``boxed_in``)."""
         self.turn_path, self.turn_k = None, 0
 
 
@@ -901,17 +903,25 @@ class FleetController:
             ahead += 1
         tx, ty = path[ahead]
         alpha = wrap_angle(math.atan2(ty - y, tx - x) - th)
+        dist = max(math.hypot(tx - x, ty - y), 1.0)
         now = self.world.time_s
         if remaining < plan.best_m - 2.0 or plan.planned_at > plan.best_t:
             plan.best_m, plan.best_t = remaining, now
         if remaining < 3.0 * self.config.turn_radius_m and now - plan.best_t > cfg.stall_s:
             return None  # circling its end, which lies inside its turning circle
-        dist = max(math.hypot(tx - x, ty - y), 1.0)
         kappa = 2.0 * math.sin(alpha) / dist
         v = self.speed
         v = min(v, math.sqrt(self.config.lateral_accel_m_s2 / max(abs(kappa), 1e-6)))
         if stop_at_end:
             v = min(v, math.sqrt(2.0 * 0.5 * max(remaining - 2.0, 0.0)) + 0.5)
+        if d[k] > 2.0 * cfg.lookahead_m and not self._line_free(unit.tr[:2], (tx, ty)):
+            plan.path = plan.goal = None  # off its path, across standing crop: plan again
+            return 0.0, 0.0
+        end = path[-1]
+        behind = abs(wrap_angle(math.atan2(end[1] - y, end[0] - x) - th)) > 0.75 * math.pi
+        if k >= len(path) - 3 and behind and remaining < 2.0 * cfg.turn_radius_m:
+            if self._can_reverse(j):
+                return self._reverse(j)  # overshot its path's end: back up to it
         if abs(alpha) > math.pi / 2:  # behind: turn round where there is room
             side = math.copysign(1.0, alpha)
             if not self._room_to_turn(unit.tr[:3], side):
@@ -926,33 +936,48 @@ class FleetController:
                     return self._command(cfg.creep_speed_m_s, 0.0)  # on to where it can turn
                 if now - plan.stuck_since < self.config.stuck_s:
                     return 0.0, 0.0
-                side = math.copysign(1.0, alpha)  # boxed in: turn anyway (counted crop)
+                out = self._turn_round(j, k, boxed_in=True)  # over the least crop
+                if out is not None:
+                    return out
+                side = math.copysign(1.0, alpha)  # turn anyway (counted crop)
             v = 1.5
             plan.turning_at = now
             return self._command(v, side * v / self.config.turn_radius_m)
         plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
 
-    def _turn_round(self, j: int, k: int) -> tuple[float, float] | None:
+    def _turn_round(self, j: int, k: int, boxed_in: bool = False) -> tuple[float, float] | None:
         """Start a multi-point turn (:func:`~graincart.planners.turns.plan_turn`) that
         brings rig j onto its path 2 turning radii on from path point ``k``, over free
         ground (off standing crop and holes, ``clearance_m`` from the other vehicles as they
-        stand); its first command, or None if there is none (tried again after
-        ``retry_s``)."""
+        stand), or, ``boxed_in``, the turn round where it stands towards that point that
+        runs over the least crop; its first command, or None if there is none (tried again
+        after ``retry_s``)."""
         w, plan, cfg = self.world, self.plans[j], self.config
         now = w.time_s
-        if now - plan.turn_failed_at < cfg.retry_s:
+        if now - plan.turn_failed_at[boxed_in] < cfg.retry_s:
             return None
-        path = plan.path
+        path, unit = plan.path, w.carts[j]
         along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path[k:], axis=0).T))]
         target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
         a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
         goal = (*path[target], math.atan2(b[1] - a[1], b[0] - a[0]))
-        unit = w.carts[j]
+        if boxed_in:  # turn round where it stands, to face its path
+            x, y = unit.tr[:2]
+            goal = (x, y, math.atan2(path[target][1] - y, path[target][0] - x))
         start = (*unit.tr[:3], unit.ka[2])
-        turn = plan_turn(self._rig, start, goal, self._turn_free(j))
+        free, open_ground = self._turn_ground(j)
+        if boxed_in:  # over crop, within 3 turning radii of where it stands
+
+            def near(pts: np.ndarray) -> np.ndarray:
+                reach = 3.0 * cfg.turn_radius_m
+                return open_ground(pts) & (np.hypot(*(pts - unit.tr[:2]).T) <= reach)
+
+            turn = plan_turn(self._rig, start, goal, free, 400.0, open_ground=near)
+        else:
+            turn = plan_turn(self._rig, start, goal, free)
         if turn is None or not turn.moves:
-            plan.turn_failed_at = now
+            plan.turn_failed_at[boxed_in] = now
             return None
         plan.turn, plan.turn_move, plan.turn_done_m = turn, 0, 0.0
         plan.turn_at, plan.turn_since = tuple(unit.tr[:2]), now
@@ -960,10 +985,18 @@ class FleetController:
         self.turns += 1
         return self._turning(j)
 
-    def _turn_free(self, j: int):
-        """The free-ground test of rig j's turn search: (n, 2) points [m] -> (n,) bool, off
-        standing crop and holes and more than ``clearance_m`` from every other vehicle's
-        footprint as it stands now."""
+    def _line_free(self, a, b) -> bool:
+        """Whether the straight line from ``a`` to ``b`` (x, y) [m] is off standing crop and
+        holes (sampled every metre)."""
+        n = max(2, math.ceil(math.dist(a, b)) + 1)
+        f = np.linspace(0.0, 1.0, n)[:, None]
+        return bool(self.world.crop.free_points(np.asarray(a) + f * (np.subtract(b, a))).all())
+
+    def _turn_ground(self, j: int):
+        """Rig j's turn-search tests, (n, 2) points [m] -> (n,) bool: ``free`` (off standing
+        crop and holes, more than ``clearance_m`` from every other vehicle's footprint as
+        it stands now, or 0.3 m less than rig j is now if that is closer) and
+        ``open_ground`` (the same, standing crop allowed)."""
         w = self.world
         others = [np.empty((0, 2))]
         for k, u in enumerate(w.carts):
@@ -980,14 +1013,26 @@ class FleetController:
         points = np.vstack(others)
         tree = cKDTree(points) if len(points) else None
         gap, crop = self.config.clearance_m, w.crop
+        if tree is not None:  # a rig standing closer than that may keep its distance
+            unit = w.carts[j]
+            now = tree.query(footprint(self._rig, np.array([[*unit.tr[:3], unit.ka[2]]]))[0])[0]
+            gap = min(gap, max(float(now.min()) - 0.3, 0.3))
+        ny, nx = crop.shape
+        holes = crop.blocked
 
-        def free(pts: np.ndarray) -> np.ndarray:
-            ok = crop.free_points(pts)
+        def clear(pts: np.ndarray) -> np.ndarray:
+            ix = np.floor((pts[:, 0] - crop.x0) / crop.cell_m).astype(np.int64)
+            iy = np.floor((pts[:, 1] - crop.y0) / crop.cell_m).astype(np.int64)
+            on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+            ok = on & ~holes[np.where(on, iy, 0), np.where(on, ix, 0)]
             if tree is not None:
                 ok &= np.isinf(tree.query(pts, distance_upper_bound=gap)[0])
             return ok
 
-        return free
+        def free(pts: np.ndarray) -> np.ndarray:
+            return crop.free_points(pts) & clear(pts)
+
+        return free, clear
 
     def _turning(self, j: int) -> tuple[float, float] | None:
         """Rig j's command on its multi-point turn: each move's feedback law (as planned)

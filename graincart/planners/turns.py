@@ -152,7 +152,7 @@ def plan_turn(
     straight_rad: float = 0.35,
     off_free_m: float = 8.0,
     open_ground: Callable[[np.ndarray], np.ndarray] | None = None,
-    crop_cost_m: float = 30.0,
+    crop_cost_m: float = 10.0,
 ) -> Turn | None:
     """The cheapest moves (metres, reversing counted ``REVERSE_COST`` times, a change of
     direction ``SWITCH_COST`` m; A* search) from ``start`` (x, y, theta, psi) to within
