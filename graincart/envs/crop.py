@@ -90,7 +90,8 @@ class CropGrid:
     def reset(self) -> None:
         """Every field cell standing again; the tallies at zero."""
         self._standing = self._inside.copy()
-        self._free = ~self._standing & ~self.blocked.ravel()  # free_points'; cut updates it
+        # free_points' cells, cut updates it; one more, never free, for the cells off the grid
+        self._free = np.append(~self._standing & ~self.blocked.ravel(), False)
         self._trafficked = np.zeros_like(self._inside)
         self.cut_cells = 0
         self.harvested_kg = 0.0
@@ -113,14 +114,24 @@ class CropGrid:
     def free_points(self, points: np.ndarray) -> np.ndarray:
         """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
         off holes."""
+        return self._free[self.cells(points)]
+
+    def cells(self, points: np.ndarray) -> np.ndarray:
+        """(k,) flat index of the cell under each point (k, 2) [m], -1 off the grid: what
+        :meth:`free_cells` reads (points that stay put need locating once)."""
         xy = np.asarray(points, float).T
         ix, iy = np.floor((xy - self._origin) / self.cell_m).astype(np.int64)
         ny, nx = self.shape
         # as unsigned, a negative index is huge: one comparison per axis
-        on = (ix.view(np.uint64) < nx) & (iy.view(np.uint64) < ny)
+        off = (ix.view(np.uint64) >= nx) | (iy.view(np.uint64) >= ny)
         cells = iy * nx + ix
-        cells[~on] = 0
-        return on & self._free[cells]
+        cells[off] = -1
+        return cells
+
+    def free_cells(self, cells: np.ndarray) -> np.ndarray:
+        """(k,) bool: whether each of :meth:`cells` is on the grid, off standing crop and off
+        holes now."""
+        return self._free[cells]
 
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:
         """Cut the cells under a cutter bar ``front`` metres ahead of a combine pose, ``2 *

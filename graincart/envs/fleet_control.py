@@ -280,6 +280,8 @@ class FleetController:
         self.route_failures = 0
         self._wait_check = [(-math.inf, False)] * len(world.combines)
         self._local = self._slot_local()
+        self._standing_cells: dict[tuple, np.ndarray] = {}
+        """Pose -> crop cells under :meth:`_standing_clear`'s points (the last few poses)."""
         outline = world.vehicles.combine.outline()
         self._outline = np.vstack([outline["body"], outline["header"]]).tolist()
         self._tracks = [
@@ -732,14 +734,19 @@ class FleetController:
         )
         return local[~cut]
 
-    def _slot_clear(self, poses: np.ndarray) -> np.ndarray:
-        """(n,) bool: whether the slot's wheels beside each combine pose (n, 3) are on the
-        grid, off standing crop and off holes (as the crop stands now)."""
+    def _slot_points(self, poses: np.ndarray) -> np.ndarray:
+        """(n * k, 2) the slot's k wheel points (:meth:`_slot_local`) beside each combine
+        pose (n, 3) [m]."""
         lx, ly = self._local.T
         x, y, th = (poses[:, k : k + 1] for k in range(3))
         cs, sn = np.cos(th), np.sin(th)
-        pts = np.stack([x + cs * lx - sn * ly, y + sn * lx + cs * ly], axis=-1)
-        return self.world.crop.free_points(pts.reshape(-1, 2)).reshape(len(poses), -1).all(1)
+        return np.stack([x + cs * lx - sn * ly, y + sn * lx + cs * ly], axis=-1).reshape(-1, 2)
+
+    def _slot_clear(self, poses: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether the slot's wheels beside each combine pose (n, 3) are on the
+        grid, off standing crop and off holes (as the crop stands now)."""
+        free = self.world.crop.free_points(self._slot_points(poses))
+        return free.reshape(len(poses), -1).all(1)
 
     def _track_poses(self, i: int, times: np.ndarray) -> np.ndarray:
         """(n, 3) poses of combine i at track times ``times`` (within its route) [m, rad]."""
@@ -750,22 +757,30 @@ class FleetController:
         """Start times on a 2 s grid in [tau0, tau1] from which a cart can ride the slot of
         combine i from ``lead_m`` before to ``seconds`` after: the combine runs straight
         (within ``turn_rad``) and the slot stays clear (see :meth:`_slot_clear`)."""
-        c, cfg = self.world.combines[i], self.config
+        c = self.world.combines[i]
         back = lead_m / max(math.hypot(*c.vel[:2]), 1.0)
         lo, hi = c.track.t_start, c.track.t_end
         times = np.arange(max(tau0 - back, lo), min(tau1 + seconds, hi) + 1e-9, 2.0)
-        if times.size == 0:
-            return np.zeros(0)
-        poses = self._track_poses(i, times)
         nb, ns = math.ceil(back / 2.0), max(1, math.ceil(seconds / 2.0))
         if len(times) < nb + ns:
             return np.zeros(0)
+        # Only starts up to tau1 count: no sample after the last one's window is needed (at
+        # tau0 = tau1 often none is: the grid from tau0 - back has no point at tau0).
+        count = int(np.searchsorted(times[nb : len(times) - ns + 1], tau1, side="right"))
+        return self._window_starts(i, times[: nb + ns + count - 1], nb, ns)
+
+    def _window_starts(self, i: int, times: np.ndarray, nb: int, ns: int) -> np.ndarray:
+        """:meth:`_windows` on the samples ``times`` [s]: the times ``times[k]`` whose window
+        ``times[k - nb : k + ns]`` keeps the combine straight and the slot clear."""
+        if len(times) < nb + ns:
+            return np.zeros(0)
+        poses = self._track_poses(i, times)
         ok = sliding_window_view(self._slot_clear(poses), nb + ns).all(axis=1)
         heading = sliding_window_view(poses[:, 2], nb + ns)  # window k - nb .. k + ns - 1
         h = poses[nb : len(times) - ns + 1, 2]
         swing = np.maximum(heading.max(axis=1) - h, h - heading.min(axis=1))  # max |h_i - h_k|
         k_times = times[nb : len(times) - ns + 1]
-        return k_times[ok & (swing < cfg.turn_rad) & (k_times <= tau1)]
+        return k_times[ok & (swing < self.config.turn_rad)]
 
     def _window_clear(self, i: int, tau: float, seconds: float, lead_m=None) -> bool:
         """Whether a cart can ride in the slot of combine i from ``lead_m`` (default
@@ -774,19 +789,31 @@ class FleetController:
         lead = self.config.lead_in_m if lead_m is None else lead_m
         return self._windows(i, tau, tau, seconds, lead).size > 0
 
-    def _standing_clear_all(self, poses: np.ndarray) -> np.ndarray:
-        """(n,) bool: whether a cart can come up straight from ``approach_m`` behind to the
-        slot of a combine standing at each pose (n, 3), its wheels off standing crop and
-        holes."""
+    def _approach_poses(self, poses: np.ndarray) -> np.ndarray:
+        """(n * 5, 3) each combine pose (n, 3) and four more up to ``approach_m`` behind it."""
         backs = np.linspace(0.0, self.config.approach_m, 5)
         x, y, th = (poses[:, k : k + 1] for k in range(3))
         heading = np.repeat(th, len(backs), axis=1)
         shifted = np.stack([x - backs * np.cos(th), y - backs * np.sin(th), heading], axis=-1)
-        return self._slot_clear(shifted.reshape(-1, 3)).reshape(len(poses), -1).all(1)
+        return shifted.reshape(-1, 3)
+
+    def _standing_clear_all(self, poses: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether a cart can come up straight from ``approach_m`` behind to the
+        slot of a combine standing at each pose (n, 3), its wheels off standing crop and
+        holes."""
+        return self._slot_clear(self._approach_poses(poses)).reshape(len(poses), -1).all(1)
 
     def _standing_clear(self, pose) -> bool:
-        """:meth:`_standing_clear_all` of one pose."""
-        return bool(self._standing_clear_all(np.asarray([pose], float))[0])
+        """:meth:`_standing_clear_all` of one pose (x, y, theta); the cells under its points
+        are kept for the next call at the same pose (a combine standing)."""
+        crop, key = self.world.crop, tuple(pose)
+        cells = self._standing_cells.get(key)
+        if cells is None:
+            if len(self._standing_cells) >= 4 * len(self.world.combines):
+                self._standing_cells.clear()
+            points = self._slot_points(self._approach_poses(np.asarray([pose], float)))
+            cells = self._standing_cells[key] = crop.cells(points)
+        return bool(crop.free_cells(cells).all())
 
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
