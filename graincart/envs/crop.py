@@ -114,13 +114,20 @@ class CropGrid:
     def free_points(self, points: np.ndarray) -> np.ndarray:
         """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
         off holes."""
-        return self._free[self.cells(points)]
+        xy = np.asarray(points, float)
+        return self._free[self.cells(xy[:, 0], xy[:, 1])]
 
-    def cells(self, points: np.ndarray) -> np.ndarray:
-        """(k,) flat index of the cell under each point (k, 2) [m], -1 off the grid: what
-        :meth:`free_cells` reads (points that stay put need locating once)."""
-        xy = np.asarray(points, float).T
-        ix, iy = np.floor((xy - self._origin) / self.cell_m).astype(np.int64)
+    def free_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`free_points` of the points of coordinates ``x``, ``y`` (arrays of one
+        shape) [m], in that shape."""
+        return self._free[self.cells(x, y)]
+
+    def cells(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat index of the cell under each point of coordinates ``x``, ``y`` (arrays of one
+        shape) [m], -1 off the grid: what :meth:`free_cells` reads (points that stay put
+        need locating once)."""
+        ix = np.floor((x - self.x0) / self.cell_m).astype(np.int64)
+        iy = np.floor((y - self.y0) / self.cell_m).astype(np.int64)
         ny, nx = self.shape
         # as unsigned, a negative index is huge: one comparison per axis
         off = (ix.view(np.uint64) >= nx) | (iy.view(np.uint64) >= ny)
@@ -129,8 +136,8 @@ class CropGrid:
         return cells
 
     def free_cells(self, cells: np.ndarray) -> np.ndarray:
-        """(k,) bool: whether each of :meth:`cells` is on the grid, off standing crop and off
-        holes now."""
+        """Whether each of :meth:`cells` is on the grid, off standing crop and off holes
+        now."""
         return self._free[cells]
 
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:

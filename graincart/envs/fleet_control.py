@@ -734,19 +734,17 @@ class FleetController:
         )
         return local[~cut]
 
-    def _slot_points(self, poses: np.ndarray) -> np.ndarray:
-        """(n * k, 2) the slot's k wheel points (:meth:`_slot_local`) beside each combine
-        pose (n, 3) [m]."""
+    def _slot_xy(self, x: np.ndarray, y: np.ndarray, th: np.ndarray):
+        """(n, k) x and (n, k) y [m] of the slot's k wheel points (:meth:`_slot_local`)
+        beside each combine pose of ``x``, ``y``, ``th`` (n,) [m, rad]."""
         lx, ly = self._local.T
-        x, y, th = (poses[:, k : k + 1] for k in range(3))
-        cs, sn = np.cos(th), np.sin(th)
-        return np.stack([x + cs * lx - sn * ly, y + sn * lx + cs * ly], axis=-1).reshape(-1, 2)
+        cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        return x[:, None] + cs * lx - sn * ly, y[:, None] + sn * lx + cs * ly
 
     def _slot_clear(self, poses: np.ndarray) -> np.ndarray:
         """(n,) bool: whether the slot's wheels beside each combine pose (n, 3) are on the
         grid, off standing crop and off holes (as the crop stands now)."""
-        free = self.world.crop.free_points(self._slot_points(poses))
-        return free.reshape(len(poses), -1).all(1)
+        return self.world.crop.free_xy(*self._slot_xy(*poses.T)).all(1)
 
     def _track_poses(self, i: int, times: np.ndarray) -> np.ndarray:
         """(n, 3) poses of combine i at track times ``times`` (within its route) [m, rad]."""
@@ -772,15 +770,20 @@ class FleetController:
     def _window_starts(self, i: int, times: np.ndarray, nb: int, ns: int) -> np.ndarray:
         """:meth:`_windows` on the samples ``times`` [s]: the times ``times[k]`` whose window
         ``times[k - nb : k + ns]`` keeps the combine straight and the slot clear."""
-        if len(times) < nb + ns:
+        n, width = len(times), nb + ns
+        if n < width:
             return np.zeros(0)
-        poses = self._track_poses(i, times)
-        ok = sliding_window_view(self._slot_clear(poses), nb + ns).all(axis=1)
-        heading = sliding_window_view(poses[:, 2], nb + ns)  # window k - nb .. k + ns - 1
-        h = poses[nb : len(times) - ns + 1, 2]
-        swing = np.maximum(heading.max(axis=1) - h, h - heading.min(axis=1))  # max |h_i - h_k|
-        k_times = times[nb : len(times) - ns + 1]
-        return k_times[ok & (swing < self.config.turn_rad)]
+        t, x, y, th = self._tracks[i]
+        heading = np.interp(times, t, th)
+        slot_xy = self._slot_xy(np.interp(times, t, x), np.interp(times, t, y), heading)
+        blocked = np.cumsum(~self.world.crop.free_xy(*slot_xy).all(1))  # samples not clear
+        ok = np.empty(n - width + 1, bool)  # no sample in window k - nb .. k + ns - 1 blocked
+        ok[0] = blocked[width - 1] == 0
+        ok[1:] = blocked[width:] == blocked[:-width]
+        window = sliding_window_view(heading, width)
+        h = heading[nb : n - ns + 1]
+        swing = np.maximum(window.max(axis=1) - h, h - window.min(axis=1))  # max |h_i - h_k|
+        return times[nb : n - ns + 1][ok & (swing < self.config.turn_rad)]
 
     def _window_clear(self, i: int, tau: float, seconds: float, lead_m=None) -> bool:
         """Whether a cart can ride in the slot of combine i from ``lead_m`` (default
@@ -811,8 +814,8 @@ class FleetController:
         if cells is None:
             if len(self._standing_cells) >= 4 * len(self.world.combines):
                 self._standing_cells.clear()
-            points = self._slot_points(self._approach_poses(np.asarray([pose], float)))
-            cells = self._standing_cells[key] = crop.cells(points)
+            points = self._slot_xy(*self._approach_poses(np.asarray([pose], float)).T)
+            cells = self._standing_cells[key] = crop.cells(*points)
         return bool(crop.free_cells(cells).all())
 
     def _must_wait(self, i: int) -> bool:
