@@ -151,17 +151,19 @@ class CropGrid:
             across = np.linspace(-half_width, half_width, n).tolist()
             self._bars[half_width, step] = across
         moved = math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
-        f = np.arange(1, math.ceil(moved / step) + 1)[:, None] / max(math.ceil(moved / step), 1)
-        p0, p1 = np.asarray(pose0, float), np.asarray(pose1, float)
-        x, y, th = (p0 + f * (p1 - p0)).T
-        c, s = np.cos(th), np.sin(th)
         # The bar's samples x + c front - s a, y + s front + c a, in plain floats (a few
-        # dozen points a call: faster than numpy on arrays this small).
+        # dozen points a call, most often one row: faster than numpy on arrays this small).
+        n = math.ceil(moved / step)
+        xa, ya, ta = (float(v) for v in pose0)
+        dx, dy, dt = float(pose1[0]) - xa, float(pose1[1]) - ya, float(pose1[2]) - ta
         x0, y0, cell = self.x0, self.y0, self.cell_m
         ny, nx = self.shape
         standing, new = self._standing, set()
-        rows = np.array([x + c * front, y + s * front, -s, c]).T.tolist()
-        for bx, by, ux, uy in rows:
+        for k in range(1, n + 1):
+            f = k / n
+            x, y, th = xa + f * dx, ya + f * dy, ta + f * dt
+            c, s = math.cos(th), math.sin(th)
+            bx, by, ux, uy = x + c * front, y + s * front, -s, c
             for a in across:
                 ix = math.floor((bx + ux * a - x0) / cell)
                 iy = math.floor((by + uy * a - y0) / cell)

@@ -291,6 +291,11 @@ class FleetController:
             )
             for c in world.combines
         ]
+        self._track_speed = [
+            1.01 * float(np.hypot(np.diff(x), np.diff(y)).max()) / c.track.h
+            for c, (_, x, y, _) in zip(world.combines, self._tracks, strict=True)
+        ]
+        """Each combine's top speed along its track table [m per track s] (1 % over)."""
         self.waiting = [False] * len(world.combines)
         """Combines stopped to wait for a cart where one can reach them."""
         self.stop_s = [0.0] * len(world.combines)
@@ -479,9 +484,13 @@ class FleetController:
         within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
         is behind); None if none does."""
         w, unit = self.world, self.world.carts[j]
-        for c in w.combines:
+        for c, speed in zip(w.combines, self._track_speed, strict=True):
             if c.state == "done":
                 continue  # at its route end: an obstacle for the routes, not a threat
+            cx, cy, _ = c.track.pose(c.tau)
+            reach = self.config.combine_keepout_m + 12.0 * c.speed_scale * speed + 0.01
+            if all(math.hypot(cx - px, cy - py) > reach for px, py in (unit.tr[:2], unit.ka[:2])):
+                continue  # its next 12 s stay out of reach of both
             for dt in (0.0, 3.0, 6.0, 9.0, 12.0):
                 cx, cy, tc = c.track.pose(c.tau + dt * c.speed_scale)
                 for px, py in (unit.tr[:2], unit.ka[:2]):
