@@ -783,9 +783,19 @@ class FleetController:
         if n < width:
             return np.zeros(0)
         t, x, y, th = self._tracks[i]
+        crop = self.world.crop
+        if n >= 4 * width:  # first every width-th sample: each window holds one of them
+            probe = times[::width]
+            heading = np.interp(probe, t, th)
+            slot_xy = self._slot_xy(np.interp(probe, t, x), np.interp(probe, t, y), heading)
+            clear = crop.free_xy(*slot_xy).all(1)
+            if not clear.any():
+                return np.zeros(0)  # every window holds a blocked sample
+            q0 = max(0, (int(np.argmax(clear)) - 1) * width + 1)  # windows before it: blocked
+            times, n = times[q0:], n - q0
         heading = np.interp(times, t, th)
         slot_xy = self._slot_xy(np.interp(times, t, x), np.interp(times, t, y), heading)
-        blocked = np.cumsum(~self.world.crop.free_xy(*slot_xy).all(1))  # samples not clear
+        blocked = np.cumsum(~crop.free_xy(*slot_xy).all(1))  # samples not clear
         ok = np.empty(n - width + 1, bool)  # no sample in window k - nb .. k + ns - 1 blocked
         ok[0] = blocked[width - 1] == 0
         ok[1:] = blocked[width:] == blocked[:-width]
