@@ -783,19 +783,20 @@ class FleetController:
         if n < width:
             return np.zeros(0)
         t, x, y, th = self._tracks[i]
-        crop = self.world.crop
-        if n >= 4 * width:  # first every width-th sample: each window holds one of them
-            probe = times[::width]
-            heading = np.interp(probe, t, th)
-            slot_xy = self._slot_xy(np.interp(probe, t, x), np.interp(probe, t, y), heading)
-            clear = crop.free_xy(*slot_xy).all(1)
-            if not clear.any():
-                return np.zeros(0)  # every window holds a blocked sample
-            q0 = max(0, (int(np.argmax(clear)) - 1) * width + 1)  # windows before it: blocked
-            times, n = times[q0:], n - q0
         heading = np.interp(times, t, th)
-        slot_xy = self._slot_xy(np.interp(times, t, x), np.interp(times, t, y), heading)
-        blocked = np.cumsum(~crop.free_xy(*slot_xy).all(1))  # samples not clear
+        look = slice(None)
+        if n >= 4 * width:
+            # First every width-th sample (a probe): window q holds the probe at q rounded up
+            # to a multiple of width, so only the windows of a clear probe need every sample.
+            probes = np.flatnonzero(self._slot_free(i, times[::width], heading[::width]))
+            if probes.size == 0:
+                return np.zeros(0)  # every window holds a blocked sample
+            look = np.zeros(n, bool)
+            for p in (probes * width).tolist():
+                look[max(p - width + 1, 0) : p + width] = True  # the samples of its windows
+        clear = np.zeros(n, bool)  # samples not looked at stand in no window that counts
+        clear[look] = self._slot_free(i, times[look], heading[look])
+        blocked = np.cumsum(~clear)
         ok = np.empty(n - width + 1, bool)  # no sample in window k - nb .. k + ns - 1 blocked
         ok[0] = blocked[width - 1] == 0
         ok[1:] = blocked[width:] == blocked[:-width]
@@ -803,6 +804,12 @@ class FleetController:
         h = heading[nb : n - ns + 1]
         swing = np.maximum(window.max(axis=1) - h, h - window.min(axis=1))  # max |h_i - h_k|
         return times[nb : n - ns + 1][ok & (swing < self.config.turn_rad)]
+
+    def _slot_free(self, i: int, times: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """:meth:`_slot_clear` of combine i at track times ``times`` of heading ``heading``."""
+        t, x, y, _ = self._tracks[i]
+        slot_xy = self._slot_xy(np.interp(times, t, x), np.interp(times, t, y), heading)
+        return self.world.crop.free_xy(*slot_xy).all(1)
 
     def _window_clear(self, i: int, tau: float, seconds: float, lead_m=None) -> bool:
         """Whether a cart can ride in the slot of combine i from ``lead_m`` (default
