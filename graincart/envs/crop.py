@@ -126,12 +126,18 @@ class CropGrid:
         """Flat index of the cell under each point of coordinates ``x``, ``y`` (arrays of one
         shape) [m], -1 off the grid: what :meth:`free_cells` reads (points that stay put
         need locating once)."""
-        ix = np.floor((x - self.x0) / self.cell_m).astype(np.int64)
-        iy = np.floor((y - self.y0) / self.cell_m).astype(np.int64)
+        fx, fy = x - self.x0, y - self.y0
+        if self.cell_m != 1.0:  # (a division by 1 changes nothing)
+            fx /= self.cell_m
+            fy /= self.cell_m
+        ix = np.floor(fx, out=fx).astype(np.int64)
+        cells = np.floor(fy, out=fy).astype(np.int64)
         ny, nx = self.shape
         # as unsigned, a negative index is huge: one comparison per axis
-        off = (ix.view(np.uint64) >= nx) | (iy.view(np.uint64) >= ny)
-        cells = iy * nx + ix
+        off = ix.view(np.uint64) >= nx
+        off |= cells.view(np.uint64) >= ny
+        cells *= nx
+        cells += ix
         cells[off] = -1
         return cells
 

@@ -39,7 +39,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import dijkstra
@@ -105,6 +104,15 @@ class FleetConfig:
 def c_cap(world: World) -> float:
     """A combine's tank capacity [kg]."""
     return world.vehicles.combine.tank_capacity_kg
+
+
+def _running(pick, a: np.ndarray, width: int) -> np.ndarray:
+    """(len(a) - width + 1,) ``pick`` (np.maximum or np.minimum) over each window
+    ``a[q : q + width]``: runs of doubling length, then two that cover the window."""
+    run, k = a, 1
+    while 2 * k <= width:
+        run, k = pick(run[:-k], run[k:]), 2 * k
+    return pick(run[: len(a) - width + 1], run[width - k : len(a) - k + 1])
 
 
 class RouteError(RuntimeError):
@@ -748,7 +756,12 @@ class FleetController:
         beside each combine pose of ``x``, ``y``, ``th`` (n,) [m, rad]."""
         lx, ly = self._local.T
         cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
-        return x[:, None] + cs * lx - sn * ly, y[:, None] + sn * lx + cs * ly
+        px, py = cs * lx, sn * lx  # x + cs lx - sn ly, y + sn lx + cs ly, in place
+        px += x[:, None]
+        px -= sn * ly
+        py += y[:, None]
+        py += cs * ly
+        return px, py
 
     def _slot_clear(self, poses: np.ndarray) -> np.ndarray:
         """(n,) bool: whether the slot's wheels beside each combine pose (n, 3) are on the
@@ -800,9 +813,9 @@ class FleetController:
         ok = np.empty(n - width + 1, bool)  # no sample in window k - nb .. k + ns - 1 blocked
         ok[0] = blocked[width - 1] == 0
         ok[1:] = blocked[width:] == blocked[:-width]
-        window = sliding_window_view(heading, width)
         h = heading[nb : n - ns + 1]
-        swing = np.maximum(window.max(axis=1) - h, h - window.min(axis=1))  # max |h_i - h_k|
+        top, low = _running(np.maximum, heading, width), _running(np.minimum, heading, width)
+        swing = np.maximum(top - h, h - low)  # max |h_i - h_k| over window k - nb .. k + ns - 1
         return times[nb : n - ns + 1][ok & (swing < self.config.turn_rad)]
 
     def _slot_free(self, i: int, times: np.ndarray, heading: np.ndarray) -> np.ndarray:
