@@ -797,26 +797,26 @@ class FleetController:
             return np.zeros(0)
         t, x, y, th = self._tracks[i]
         heading = np.interp(times, t, th)
-        look = slice(None)
+        h = heading[nb : n - ns + 1]
+        top, low = _running(np.maximum, heading, width), _running(np.minimum, heading, width)
+        # windows k - nb .. k + ns - 1 that need the slot checked: the straight ones (the
+        # largest |h_i - h_k| within turn_rad) ...
+        wanted = np.maximum(top - h, h - low) < self.config.turn_rad
         if n >= 4 * width:
-            # First every width-th sample (a probe): window q holds the probe at q rounded up
-            # to a multiple of width, so only the windows of a clear probe need every sample.
-            probes = np.flatnonzero(self._slot_free(i, times[::width], heading[::width]))
-            if probes.size == 0:
-                return np.zeros(0)  # every window holds a blocked sample
-            look = np.zeros(n, bool)
-            for p in (probes * width).tolist():
-                look[max(p - width + 1, 0) : p + width] = True  # the samples of its windows
-        clear = np.zeros(n, bool)  # samples not looked at stand in no window that counts
+            # ... whose probe, every width-th sample, is clear: window q holds the probe at q
+            # rounded up to a multiple of width
+            probes = self._slot_free(i, times[::width], heading[::width])
+            wanted &= np.repeat(probes, width)[width - 1 : width + n - width]
+        if not wanted.any():
+            return np.zeros(0)
+        look = np.convolve(wanted, np.ones(width, bool)) > 0  # the samples of those windows
+        clear = np.zeros(n, bool)  # samples not looked at stand in no wanted window
         clear[look] = self._slot_free(i, times[look], heading[look])
         blocked = np.cumsum(~clear)
         ok = np.empty(n - width + 1, bool)  # no sample in window k - nb .. k + ns - 1 blocked
         ok[0] = blocked[width - 1] == 0
         ok[1:] = blocked[width:] == blocked[:-width]
-        h = heading[nb : n - ns + 1]
-        top, low = _running(np.maximum, heading, width), _running(np.minimum, heading, width)
-        swing = np.maximum(top - h, h - low)  # max |h_i - h_k| over window k - nb .. k + ns - 1
-        return times[nb : n - ns + 1][ok & (swing < self.config.turn_rad)]
+        return times[nb : n - ns + 1][ok & wanted]
 
     def _slot_free(self, i: int, times: np.ndarray, heading: np.ndarray) -> np.ndarray:
         """:meth:`_slot_clear` of combine i at track times ``times`` of heading ``heading``."""

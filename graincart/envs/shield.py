@@ -152,14 +152,19 @@ class CollisionShield:
             speeds.append(max(abs(cmd[0]), math.hypot(*u.tr[3:5])))
         reach = [self._reach_combine] * n_c + [self._reach_rig] * len(w.carts)
         horizon = float(self.times[-1])
-        still = [self._still(k, commands, scales) for k in range(len(centres))]
+        still: dict[int, bool] = {}  # of the vehicles near another only
         pairs = []
         for a in range(len(centres)):
+            if a < n_c and w.combines[a].gone:
+                continue
             for b in range(max(a + 1, n_c), len(centres)):
-                if (still[a] and still[b]) or (a < n_c and w.combines[a].gone):
-                    continue
                 far = reach[a] + reach[b] + (speeds[a] + speeds[b]) * horizon + self.margin_m
-                if math.dist(centres[a], centres[b]) < far:
+                if math.dist(centres[a], centres[b]) >= far:
+                    continue
+                for k in (a, b):
+                    if k not in still:
+                        still[k] = self._still(k, commands, scales)
+                if not (still[a] and still[b]):
                     pairs.append((a, b))
         return pairs
 
