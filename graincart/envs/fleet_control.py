@@ -241,6 +241,8 @@ class _CartPlan:
         self.path: np.ndarray | None = None
         self.goal = None
         self.progress = 0
+        self.rest: tuple | None = None
+        """(path, k, length of the path after its point k [m]) when last measured."""
         self.since = 0.0
         self.planned_at = -math.inf
         self.failed_at = -math.inf
@@ -924,19 +926,9 @@ class FleetController:
         plan, unit, cfg = self.plans[j], self.world.carts[j], self.config
         path = plan.path
         x, y, th = unit.tr[:3]
-        d = np.hypot(path[:, 0] - x, path[:, 1] - y)
-        k = plan.progress + int(np.argmin(d[plan.progress : plan.progress + 20]))
-        plan.progress = k
-        remaining = (
-            d[-1]
-            if k >= len(path) - 2
-            else float(d[k] + np.hypot(*np.diff(path[k:], axis=0).T).sum())
-        )
+        k, remaining, ahead = self._path_progress(plan, x, y)
         if remaining < 3.0:
             return None
-        ahead = k
-        while ahead < len(path) - 1 and d[ahead] < self.config.lookahead_m:
-            ahead += 1
         tx, ty = path[ahead]
         alpha = wrap_angle(math.atan2(ty - y, tx - x) - th)
         now = self.world.time_s
@@ -967,6 +959,35 @@ class FleetController:
             return self._command(v, side * v / self.config.turn_radius_m)
         plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
+
+    def _path_progress(self, plan: _CartPlan, x: float, y: float):
+        """(k, remaining [m], ahead) on ``plan.path`` of a tractor at (x, y): the nearest of
+        the 20 points from ``plan.progress`` on (which it moves to), the distance to the
+        path's end through the points after it, and the first point from k on
+        ``lookahead_m`` or more away (or the last). Distances only of the points looked at;
+        the length of the path after k is kept while k stays."""
+        path, k0 = plan.path, plan.progress
+
+        def dist(a: int, b: int) -> np.ndarray:
+            return np.hypot(path[a:b, 0] - x, path[a:b, 1] - y)
+
+        near = dist(k0, k0 + 20)
+        k = plan.progress = k0 + int(np.argmin(near))
+        if k >= len(path) - 2:
+            remaining = dist(len(path) - 1, len(path))[0]
+        else:
+            if plan.rest is None or plan.rest[0] is not path or plan.rest[1] != k:
+                plan.rest = (path, k, np.hypot(*np.diff(path[k:], axis=0).T).sum())
+            remaining = float(near[k - k0] + plan.rest[2])
+        ahead, chunk = k, 32
+        while True:
+            d = dist(ahead, ahead + chunk)
+            far = np.flatnonzero(d >= self.config.lookahead_m)
+            if far.size:
+                return k, remaining, min(ahead + int(far[0]), len(path) - 1)
+            if ahead + chunk >= len(path) - 1:
+                return k, remaining, len(path) - 1
+            ahead += chunk
 
     def _room_ahead(self, j: int) -> bool:
         """Whether the ``lookahead_m`` + 4 m in front of tractor j are clear (see
