@@ -499,7 +499,11 @@ class FleetController:
                 continue  # at its route end: an obstacle for the routes, not a threat
             cx, cy, _ = c.track.pose(c.tau)
             reach = self.config.combine_keepout_m + 12.0 * c.speed_scale * speed + 0.01
-            if all(math.hypot(cx - px, cy - py) > reach for px, py in (unit.tr[:2], unit.ka[:2])):
+            tr, ka = unit.tr, unit.ka
+            if (
+                math.hypot(cx - tr[0], cy - tr[1]) > reach
+                and math.hypot(cx - ka[0], cy - ka[1]) > reach
+            ):
                 continue  # its next 12 s stay out of reach of both
             for dt in (0.0, 3.0, 6.0, 9.0, 12.0):
                 cx, cy, tc = c.track.pose(c.tau + dt * c.speed_scale)
@@ -798,16 +802,19 @@ class FleetController:
         if n < width:
             return np.zeros(0)
         t, x, y, th = self._tracks[i]
+        if n >= 4 * width:
+            # A probe every width-th sample: window q holds the probe at q rounded up to a
+            # multiple of width, so only windows with a clear probe need every sample.
+            probes = self._slot_free(i, times[::width], np.interp(times[::width], t, th))
+            if not probes.any():
+                return np.zeros(0)  # every window holds a blocked sample
         heading = np.interp(times, t, th)
         h = heading[nb : n - ns + 1]
         top, low = _running(np.maximum, heading, width), _running(np.minimum, heading, width)
         # windows k - nb .. k + ns - 1 that need the slot checked: the straight ones (the
-        # largest |h_i - h_k| within turn_rad) ...
+        # largest |h_i - h_k| within turn_rad) with a clear probe
         wanted = np.maximum(top - h, h - low) < self.config.turn_rad
         if n >= 4 * width:
-            # ... whose probe, every width-th sample, is clear: window q holds the probe at q
-            # rounded up to a multiple of width
-            probes = self._slot_free(i, times[::width], heading[::width])
             wanted &= np.repeat(probes, width)[width - 1 : width + n - width]
         if not wanted.any():
             return np.zeros(0)
