@@ -92,6 +92,12 @@ class CollisionShield:
         self._boxes_rig = np.array(
             [axis_box(v.tractor.outline()["body"]), axis_box(v.cart.outline()["bin"])]
         )
+        self._circles = [
+            [math.hypot(*b[:2]) + math.hypot(*b[2:]) for b in boxes]
+            for boxes in (self._boxes_combine, self._boxes_rig)
+        ]
+        """Per rectangle (combines', then rigs'), its centre's distance from its frame's
+        origin plus its half diagonal [m]."""
         self._reach_combine = max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_combine)
         self._reach_rig = v.cart.hitch_length + v.hitch_offset
         self._reach_rig += max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_rig)
@@ -198,6 +204,8 @@ class CollisionShield:
         and below their gap now;
         ``poses`` maps each vehicle to :meth:`_poses`. Rectangle pairs whose bounding circles
         stay apart by the margin are not measured."""
+        if self._far_apart(pairs, poses):
+            return []
         n_c = len(self.world.combines)
         ia, ib = np.array(pairs).T
         pose_a = np.stack([poses[a] for a in ia])  # (P, 2, K + 1, 3)
@@ -224,6 +232,26 @@ class CollisionShield:
         margin = [0.0 if pair in self._formation else self.margin_m for pair in pairs]
         hit = (ahead < np.asarray(margin)) & (ahead < now - CLOSING_TOLERANCE_M)
         return [pair for pair, h in zip(pairs, hit, strict=True) if h]
+
+    def _far_apart(self, pairs, poses) -> bool:
+        """Whether no rectangle pair of ``pairs`` comes near (:meth:`_conflicts`' test): the
+        bounding boxes of each two frames' paths stay apart by more than the margin plus
+        the reach of their rectangles' bounding circles from the frame origins."""
+        n_c = len(self.world.combines)
+        boxes = {}
+        for k in {k for pair in pairs for k in pair}:
+            xy = poses[k][:, :, :2]  # (2 frames, K + 1, 2)
+            boxes[k] = (xy.min(axis=1).tolist(), xy.max(axis=1).tolist())
+        for a, b in pairs:
+            (lo_a, hi_a), (lo_b, hi_b) = boxes[a], boxes[b]
+            reach_a = self._circles[0 if a < n_c else 1]
+            reach_b = self._circles[0 if b < n_c else 1]
+            for fa, fb in zip(_RA.tolist(), _RB.tolist(), strict=True):
+                gx = max(lo_b[fb][0] - hi_a[fa][0], lo_a[fa][0] - hi_b[fb][0], 0.0)
+                gy = max(lo_b[fb][1] - hi_a[fa][1], lo_a[fa][1] - hi_b[fb][1], 0.0)
+                if math.hypot(gx, gy) <= self.margin_m + reach_a[fa] + reach_b[fb] + 1e-6:
+                    return False
+        return True
 
     def _closing(self, k: int, other: int, poses) -> float:
         """How far [m] vehicle k's own motion over the horizon brings its frames nearer to
