@@ -971,30 +971,32 @@ class FleetController:
         """(k, remaining [m], ahead) on ``plan.path`` of a tractor at (x, y): the nearest of
         the 20 points from ``plan.progress`` on (which it moves to), the distance to the
         path's end through the points after it, and the first point from k on
-        ``lookahead_m`` or more away (or the last). Distances only of the points looked at;
-        the length of the path after k is kept while k stays."""
-        path, k0 = plan.path, plan.progress
+        ``lookahead_m`` or more away (or the last). Distances only of the points looked at
+        (most often the 40 from the progress on); the length of the path after k is kept
+        while k stays."""
+        path, k0, last = plan.path, plan.progress, len(plan.path) - 1
 
         def dist(a: int, b: int) -> np.ndarray:
             return np.hypot(path[a:b, 0] - x, path[a:b, 1] - y)
 
-        near = dist(k0, k0 + 20)
-        k = plan.progress = k0 + int(np.argmin(near))
-        if k >= len(path) - 2:
-            remaining = dist(len(path) - 1, len(path))[0]
+        span = 40
+        near = dist(k0, k0 + span)
+        k = plan.progress = k0 + int(np.argmin(near[:20]))
+        if k >= last - 1:
+            remaining = near[last - k0]  # (last < k0 + 20 here)
         else:
             if plan.rest is None or plan.rest[0] is not path or plan.rest[1] != k:
                 plan.rest = (path, k, np.hypot(*np.diff(path[k:], axis=0).T).sum())
             remaining = float(near[k - k0] + plan.rest[2])
-        ahead, chunk = k, 32
+        ahead, d = k, near[k - k0 :]
         while True:
-            d = dist(ahead, ahead + chunk)
             far = np.flatnonzero(d >= self.config.lookahead_m)
             if far.size:
-                return k, remaining, min(ahead + int(far[0]), len(path) - 1)
-            if ahead + chunk >= len(path) - 1:
-                return k, remaining, len(path) - 1
-            ahead += chunk
+                return k, remaining, min(ahead + int(far[0]), last)
+            ahead += len(d)
+            if ahead >= last:
+                return k, remaining, last
+            d = dist(ahead, ahead + span)
 
     def _room_ahead(self, j: int) -> bool:
         """Whether the ``lookahead_m`` + 4 m in front of tractor j are clear (see
