@@ -956,7 +956,12 @@ class World:
         cap = self.vehicles.combine.tank_capacity_kg
         if field:
             before = [u.pose for u in combines]
-            wheels = [self._wheels(u) for u in carts]
+            # the wheels where the last step left them (the same poses), else measured
+            kept = [getattr(u, "wheels_at", (None, None, None)) for u in carts]
+            wheels = [
+                w if tr is u.tr and ka is u.ka else self._wheels(u)
+                for u, (tr, ka, w) in zip(carts, kept, strict=True)
+            ]
         start = [u.tr for u in carts]
         for _ in range(self.physics_substeps):
             for unit in combines:
@@ -1227,6 +1232,7 @@ class World:
                 unit.harvested_kg += kg
         for unit, w0 in zip(self.carts, wheels, strict=True):
             w1 = self._wheels(unit)
+            unit.wheels_at = (unit.tr, unit.ka, w1)
             crop.traffic(w0, w1, TYRE_WIDTH_M)
 
     # ------------------------------------------------------------------ readouts
