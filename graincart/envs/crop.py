@@ -90,7 +90,8 @@ class CropGrid:
     def reset(self) -> None:
         """Every field cell standing again; the tallies at zero."""
         self._standing = self._inside.copy()
-        self._free = ~self._standing & ~self.blocked.ravel()  # free_points'; cut updates it
+        # free_points' cells, cut updates it; one more, never free, for the cells off the grid
+        self._free = np.append(~self._standing & ~self.blocked.ravel(), False)
         self._trafficked = np.zeros_like(self._inside)
         self.cut_cells = 0
         self.harvested_kg = 0.0
@@ -113,14 +114,37 @@ class CropGrid:
     def free_points(self, points: np.ndarray) -> np.ndarray:
         """(k,) bool: whether each point (k, 2) [m] is on the grid, off standing crop and
         off holes."""
-        xy = np.asarray(points, float).T
-        ix, iy = np.floor((xy - self._origin) / self.cell_m).astype(np.int64)
+        xy = np.asarray(points, float)
+        return self._free[self.cells(xy[:, 0], xy[:, 1])]
+
+    def free_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`free_points` of the points of coordinates ``x``, ``y`` (arrays of one
+        shape) [m], in that shape."""
+        return self._free[self.cells(x, y)]
+
+    def cells(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat index of the cell under each point of coordinates ``x``, ``y`` (arrays of one
+        shape) [m], -1 off the grid: what :meth:`free_cells` reads (points that stay put
+        need locating once)."""
+        fx, fy = x - self.x0, y - self.y0
+        if self.cell_m != 1.0:  # (a division by 1 changes nothing)
+            fx /= self.cell_m
+            fy /= self.cell_m
+        ix = np.floor(fx, out=fx).astype(np.int64)
+        cells = np.floor(fy, out=fy).astype(np.int64)
         ny, nx = self.shape
         # as unsigned, a negative index is huge: one comparison per axis
-        on = (ix.view(np.uint64) < nx) & (iy.view(np.uint64) < ny)
-        cells = iy * nx + ix
-        cells[~on] = 0
-        return on & self._free[cells]
+        off = ix.view(np.uint64) >= nx
+        off |= cells.view(np.uint64) >= ny
+        cells *= nx
+        cells += ix
+        cells[off] = -1
+        return cells
+
+    def free_cells(self, cells: np.ndarray) -> np.ndarray:
+        """Whether each of :meth:`cells` is on the grid, off standing crop and off holes
+        now."""
+        return self._free[cells]
 
     def cut(self, pose0, pose1, front: float, half_width: float) -> float:
         """Cut the cells under a cutter bar ``front`` metres ahead of a combine pose, ``2 *
@@ -133,17 +157,19 @@ class CropGrid:
             across = np.linspace(-half_width, half_width, n).tolist()
             self._bars[half_width, step] = across
         moved = math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
-        f = np.arange(1, math.ceil(moved / step) + 1)[:, None] / max(math.ceil(moved / step), 1)
-        p0, p1 = np.asarray(pose0, float), np.asarray(pose1, float)
-        x, y, th = (p0 + f * (p1 - p0)).T
-        c, s = np.cos(th), np.sin(th)
         # The bar's samples x + c front - s a, y + s front + c a, in plain floats (a few
-        # dozen points a call: faster than numpy on arrays this small).
+        # dozen points a call, most often one row: faster than numpy on arrays this small).
+        n = math.ceil(moved / step)
+        xa, ya, ta = (float(v) for v in pose0)
+        dx, dy, dt = float(pose1[0]) - xa, float(pose1[1]) - ya, float(pose1[2]) - ta
         x0, y0, cell = self.x0, self.y0, self.cell_m
         ny, nx = self.shape
         standing, new = self._standing, set()
-        rows = np.array([x + c * front, y + s * front, -s, c]).T.tolist()
-        for bx, by, ux, uy in rows:
+        for k in range(1, n + 1):
+            f = k / n
+            x, y, th = xa + f * dx, ya + f * dy, ta + f * dt
+            c, s = math.cos(th), math.sin(th)
+            bx, by, ux, uy = x + c * front, y + s * front, -s, c
             for a in across:
                 ix = math.floor((bx + ux * a - x0) / cell)
                 iy = math.floor((by + uy * a - y0) / cell)

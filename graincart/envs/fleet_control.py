@@ -39,7 +39,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import dijkstra
@@ -109,6 +108,15 @@ class FleetConfig:
 def c_cap(world: World) -> float:
     """A combine's tank capacity [kg]."""
     return world.vehicles.combine.tank_capacity_kg
+
+
+def _running(pick, a: np.ndarray, width: int) -> np.ndarray:
+    """(len(a) - width + 1,) ``pick`` (np.maximum or np.minimum) over each window
+    ``a[q : q + width]``: runs of doubling length, then two that cover the window."""
+    run, k = a, 1
+    while 2 * k <= width:
+        run, k = pick(run[:-k], run[k:]), 2 * k
+    return pick(run[: len(a) - width + 1], run[width - k : len(a) - k + 1])
 
 
 class RouteError(RuntimeError):
@@ -237,6 +245,8 @@ class _CartPlan:
         self.path: np.ndarray | None = None
         self.goal = None
         self.progress = 0
+        self.rest: tuple | None = None
+        """(path, k, length of the path after its point k [m]) when last measured."""
         self.since = 0.0
         self.planned_at = -math.inf
         self.failed_at = -math.inf
@@ -309,6 +319,8 @@ class FleetController:
                 rect_points(combine.header_front, -combine.header_rear, 0.5 * combine.header_width),
             ]
         )
+        self._standing_cells: dict[tuple, np.ndarray] = {}
+        """Pose -> crop cells under :meth:`_standing_clear`'s points (the last few poses)."""
         outline = world.vehicles.combine.outline()
         self._outline = np.vstack([outline["body"], outline["header"]]).tolist()
         self._tracks = [
@@ -318,6 +330,11 @@ class FleetController:
             )
             for c in world.combines
         ]
+        self._track_speed = [
+            1.01 * float(np.hypot(np.diff(x), np.diff(y)).max()) / c.track.h
+            for c, (_, x, y, _) in zip(world.combines, self._tracks, strict=True)
+        ]
+        """Each combine's top speed along its track table [m per track s] (1 % over)."""
         self.waiting = [False] * len(world.combines)
         """Combines stopped to wait for a cart where one can reach them."""
         self.stop_s = [0.0] * len(world.combines)
@@ -506,9 +523,17 @@ class FleetController:
         within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
         is behind); None if none does."""
         w, unit = self.world, self.world.carts[j]
-        for c in w.combines:
+        for c, speed in zip(w.combines, self._track_speed, strict=True):
             if c.state == "done":
                 continue  # at its route end: an obstacle for the routes, not a threat
+            cx, cy, _ = c.track.pose(c.tau)
+            reach = self.config.combine_keepout_m + 12.0 * c.speed_scale * speed + 0.01
+            tr, ka = unit.tr, unit.ka
+            if (
+                math.hypot(cx - tr[0], cy - tr[1]) > reach
+                and math.hypot(cx - ka[0], cy - ka[1]) > reach
+            ):
+                continue  # its next 12 s stay out of reach of both
             for dt in (0.0, 3.0, 6.0, 9.0, 12.0):
                 cx, cy, tc = c.track.pose(c.tau + dt * c.speed_scale)
                 for px, py in (unit.tr[:2], unit.ka[:2]):
@@ -761,14 +786,22 @@ class FleetController:
         )
         return local[~cut]
 
+    def _slot_xy(self, x: np.ndarray, y: np.ndarray, th: np.ndarray):
+        """(n, k) x and (n, k) y [m] of the slot's k wheel points (:meth:`_slot_local`)
+        beside each combine pose of ``x``, ``y``, ``th`` (n,) [m, rad]."""
+        lx, ly = self._local.T
+        cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        px, py = cs * lx, sn * lx  # x + cs lx - sn ly, y + sn lx + cs ly, in place
+        px += x[:, None]
+        px -= sn * ly
+        py += y[:, None]
+        py += cs * ly
+        return px, py
+
     def _slot_clear(self, poses: np.ndarray) -> np.ndarray:
         """(n,) bool: whether the slot's wheels beside each combine pose (n, 3) are on the
         grid, off standing crop and off holes (as the crop stands now)."""
-        lx, ly = self._local.T
-        x, y, th = (poses[:, k : k + 1] for k in range(3))
-        cs, sn = np.cos(th), np.sin(th)
-        pts = np.stack([x + cs * lx - sn * ly, y + sn * lx + cs * ly], axis=-1)
-        return self.world.crop.free_points(pts.reshape(-1, 2)).reshape(len(poses), -1).all(1)
+        return self.world.crop.free_xy(*self._slot_xy(*poses.T)).all(1)
 
     def _track_poses(self, i: int, times: np.ndarray) -> np.ndarray:
         """(n, 3) poses of combine i at track times ``times`` (within its route) [m, rad]."""
@@ -779,22 +812,55 @@ class FleetController:
         """Start times on a 2 s grid in [tau0, tau1] from which a cart can ride the slot of
         combine i from ``lead_m`` before to ``seconds`` after: the combine runs straight
         (within ``turn_rad``) and the slot stays clear (see :meth:`_slot_clear`)."""
-        c, cfg = self.world.combines[i], self.config
+        c = self.world.combines[i]
         back = lead_m / max(math.hypot(*c.vel[:2]), 1.0)
         lo, hi = c.track.t_start, c.track.t_end
         times = np.arange(max(tau0 - back, lo), min(tau1 + seconds, hi) + 1e-9, 2.0)
-        if times.size == 0:
-            return np.zeros(0)
-        poses = self._track_poses(i, times)
         nb, ns = math.ceil(back / 2.0), max(1, math.ceil(seconds / 2.0))
         if len(times) < nb + ns:
             return np.zeros(0)
-        ok = sliding_window_view(self._slot_clear(poses), nb + ns).all(axis=1)
-        heading = sliding_window_view(poses[:, 2], nb + ns)  # window k - nb .. k + ns - 1
-        h = poses[nb : len(times) - ns + 1, 2]
-        swing = np.maximum(heading.max(axis=1) - h, h - heading.min(axis=1))  # max |h_i - h_k|
-        k_times = times[nb : len(times) - ns + 1]
-        return k_times[ok & (swing < cfg.turn_rad) & (k_times <= tau1)]
+        # Only starts up to tau1 count: no sample after the last one's window is needed (at
+        # tau0 = tau1 often none is: the grid from tau0 - back has no point at tau0).
+        count = int(np.searchsorted(times[nb : len(times) - ns + 1], tau1, side="right"))
+        return self._window_starts(i, times[: nb + ns + count - 1], nb, ns)
+
+    def _window_starts(self, i: int, times: np.ndarray, nb: int, ns: int) -> np.ndarray:
+        """:meth:`_windows` on the samples ``times`` [s]: the times ``times[k]`` whose window
+        ``times[k - nb : k + ns]`` keeps the combine straight and the slot clear."""
+        n, width = len(times), nb + ns
+        if n < width:
+            return np.zeros(0)
+        t, x, y, th = self._tracks[i]
+        if n >= 4 * width:
+            # A probe every width-th sample: window q holds the probe at q rounded up to a
+            # multiple of width, so only windows with a clear probe need every sample.
+            probes = self._slot_free(i, times[::width], np.interp(times[::width], t, th))
+            if not probes.any():
+                return np.zeros(0)  # every window holds a blocked sample
+        heading = np.interp(times, t, th)
+        h = heading[nb : n - ns + 1]
+        top, low = _running(np.maximum, heading, width), _running(np.minimum, heading, width)
+        # windows k - nb .. k + ns - 1 that need the slot checked: the straight ones (the
+        # largest |h_i - h_k| within turn_rad) with a clear probe
+        wanted = np.maximum(top - h, h - low) < self.config.turn_rad
+        if n >= 4 * width:
+            wanted &= np.repeat(probes, width)[width - 1 : width + n - width]
+        if not wanted.any():
+            return np.zeros(0)
+        look = np.convolve(wanted, np.ones(width, bool)) > 0  # the samples of those windows
+        clear = np.zeros(n, bool)  # samples not looked at stand in no wanted window
+        clear[look] = self._slot_free(i, times[look], heading[look])
+        blocked = np.cumsum(~clear)
+        ok = np.empty(n - width + 1, bool)  # no sample in window k - nb .. k + ns - 1 blocked
+        ok[0] = blocked[width - 1] == 0
+        ok[1:] = blocked[width:] == blocked[:-width]
+        return times[nb : n - ns + 1][ok & wanted]
+
+    def _slot_free(self, i: int, times: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """:meth:`_slot_clear` of combine i at track times ``times`` of heading ``heading``."""
+        t, x, y, _ = self._tracks[i]
+        slot_xy = self._slot_xy(np.interp(times, t, x), np.interp(times, t, y), heading)
+        return self.world.crop.free_xy(*slot_xy).all(1)
 
     def _window_clear(self, i: int, tau: float, seconds: float, lead_m=None) -> bool:
         """Whether a cart can ride in the slot of combine i from ``lead_m`` (default
@@ -803,19 +869,31 @@ class FleetController:
         lead = self.config.lead_in_m if lead_m is None else lead_m
         return self._windows(i, tau, tau, seconds, lead).size > 0
 
-    def _standing_clear_all(self, poses: np.ndarray) -> np.ndarray:
-        """(n,) bool: whether a cart can come up straight from ``approach_m`` behind to the
-        slot of a combine standing at each pose (n, 3), its wheels off standing crop and
-        holes."""
+    def _approach_poses(self, poses: np.ndarray) -> np.ndarray:
+        """(n * 5, 3) each combine pose (n, 3) and four more up to ``approach_m`` behind it."""
         backs = np.linspace(0.0, self.config.approach_m, 5)
         x, y, th = (poses[:, k : k + 1] for k in range(3))
         heading = np.repeat(th, len(backs), axis=1)
         shifted = np.stack([x - backs * np.cos(th), y - backs * np.sin(th), heading], axis=-1)
-        return self._slot_clear(shifted.reshape(-1, 3)).reshape(len(poses), -1).all(1)
+        return shifted.reshape(-1, 3)
+
+    def _standing_clear_all(self, poses: np.ndarray) -> np.ndarray:
+        """(n,) bool: whether a cart can come up straight from ``approach_m`` behind to the
+        slot of a combine standing at each pose (n, 3), its wheels off standing crop and
+        holes."""
+        return self._slot_clear(self._approach_poses(poses)).reshape(len(poses), -1).all(1)
 
     def _standing_clear(self, pose) -> bool:
-        """:meth:`_standing_clear_all` of one pose."""
-        return bool(self._standing_clear_all(np.asarray([pose], float))[0])
+        """:meth:`_standing_clear_all` of one pose (x, y, theta); the cells under its points
+        are kept for the next call at the same pose (a combine standing)."""
+        crop, key = self.world.crop, tuple(pose)
+        cells = self._standing_cells.get(key)
+        if cells is None:
+            if len(self._standing_cells) >= 4 * len(self.world.combines):
+                self._standing_cells.clear()
+            points = self._slot_xy(*self._approach_poses(np.asarray([pose], float)).T)
+            cells = self._standing_cells[key] = crop.cells(*points)
+        return bool(crop.free_cells(cells).all())
 
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
@@ -888,19 +966,9 @@ class FleetController:
                 return out
         path = plan.path
         x, y, th = unit.tr[:3]
-        d = np.hypot(path[:, 0] - x, path[:, 1] - y)
-        k = plan.progress + int(np.argmin(d[plan.progress : plan.progress + 20]))
-        plan.progress = k
-        remaining = (
-            d[-1]
-            if k >= len(path) - 2
-            else float(d[k] + np.hypot(*np.diff(path[k:], axis=0).T).sum())
-        )
+        k, remaining, ahead = self._path_progress(plan, x, y)
         if remaining < 3.0:
             return None
-        ahead = k
-        while ahead < len(path) - 1 and d[ahead] < self.config.lookahead_m:
-            ahead += 1
         tx, ty = path[ahead]
         alpha = wrap_angle(math.atan2(ty - y, tx - x) - th)
         dist = max(math.hypot(tx - x, ty - y), 1.0)
@@ -914,7 +982,8 @@ class FleetController:
         v = min(v, math.sqrt(self.config.lateral_accel_m_s2 / max(abs(kappa), 1e-6)))
         if stop_at_end:
             v = min(v, math.sqrt(2.0 * 0.5 * max(remaining - 2.0, 0.0)) + 0.5)
-        if d[k] > 2.0 * cfg.lookahead_m and not self._line_free(unit.tr[:2], (tx, ty)):
+        off = math.hypot(path[k, 0] - x, path[k, 1] - y) > 2.0 * cfg.lookahead_m
+        if off and not self._line_free(unit.tr[:2], (tx, ty)):
             plan.path = plan.goal = None  # off its path, across standing crop: plan again
             return 0.0, 0.0
         end = path[-1]
@@ -1058,6 +1127,37 @@ class FleetController:
         if w.vehicles.tractor_model == "car":
             return v, math.atan(kappa * w.vehicles.tractor.wheelbase)
         return v, v * kappa
+
+    def _path_progress(self, plan: _CartPlan, x: float, y: float):
+        """(k, remaining [m], ahead) on ``plan.path`` of a tractor at (x, y): the nearest of
+        the 20 points from ``plan.progress`` on (which it moves to), the distance to the
+        path's end through the points after it, and the first point from k on
+        ``lookahead_m`` or more away (or the last). Distances only of the points looked at
+        (most often the 40 from the progress on); the length of the path after k is kept
+        while k stays."""
+        path, k0, last = plan.path, plan.progress, len(plan.path) - 1
+
+        def dist(a: int, b: int) -> np.ndarray:
+            return np.hypot(path[a:b, 0] - x, path[a:b, 1] - y)
+
+        span = 40
+        near = dist(k0, k0 + span)
+        k = plan.progress = k0 + int(np.argmin(near[:20]))
+        if k >= last - 1:
+            remaining = near[last - k0]  # (last < k0 + 20 here)
+        else:
+            if plan.rest is None or plan.rest[0] is not path or plan.rest[1] != k:
+                plan.rest = (path, k, np.hypot(*np.diff(path[k:], axis=0).T).sum())
+            remaining = float(near[k - k0] + plan.rest[2])
+        ahead, d = k, near[k - k0 :]
+        while True:
+            far = np.flatnonzero(d >= self.config.lookahead_m)
+            if far.size:
+                return k, remaining, min(ahead + int(far[0]), last)
+            ahead += len(d)
+            if ahead >= last:
+                return k, remaining, last
+            d = dist(ahead, ahead + span)
 
     def _room_ahead(self, j: int) -> bool:
         """Whether the ``lookahead_m`` + 4 m in front of tractor j are clear (see
