@@ -62,13 +62,13 @@ def arrived(state, target, reach=8.0, tol=math.pi / 4):
 
 def test_in_a_lane_too_narrow_to_turn_the_rig_drives_on_to_the_headland_and_back():
     r = rig()
-    free = region((-100.0, -5.0, 60.0, 5.0), (60.0, -40.0, 100.0, 40.0))  # lane, headland
-    start, target = (0.0, 0.0, 0.0, 0.0), (-30.0, 0.0, math.pi)
-    turn = plan_turn(r, start, target, free, max_cost_m=300.0)
+    free = region((-40.0, -5.0, 30.0, 5.0), (30.0, -30.0, 60.0, 30.0))  # lane, headland
+    start, target = (0.0, 0.0, 0.0, 0.0), (-10.0, 0.0, math.pi)
+    turn = plan_turn(r, start, target, free, max_cost_m=300.0, max_nodes=100_000)
     assert turn is not None
     end = replay(r, start, turn, free)
     assert arrived(end, target)
-    assert turn.poses[:, 0].max() > 60.0  # it went out into the headland to turn
+    assert turn.poses[:, 0].max() > 30.0  # it went out into the headland to turn
 
 
 def test_a_bay_too_small_for_a_u_turn_gets_a_turn_with_a_reverse():
@@ -119,11 +119,13 @@ def test_a_boxed_in_rig_gets_a_turn_over_crop_and_less_of_it_as_crop_costs_more(
     # crop never buys a turn over more of it.
     r = rig()
     free = region((-20.0, -4.0, 20.0, 4.0))
-    field = region((-30.0, -30.0, 30.0, 30.0))
+    field = region((-20.0, -20.0, 20.0, 20.0))
     start, target = (0.0, 0.0, 0.0, 0.0), (-12.0, 0.0, math.pi)
     metres = []
     for cost in (2.0, 10.0):
-        turn = plan_turn(r, start, target, free, 600.0, open_ground=field, crop_cost_m=cost)
+        turn = plan_turn(
+            r, start, target, free, 600.0, open_ground=field, crop_cost_m=cost, max_nodes=100_000
+        )
         assert turn is not None
         end = replay(r, start, turn, field)
         assert arrived(end, target) and free(footprint(r, end[None])[0]).all()

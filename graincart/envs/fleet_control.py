@@ -26,7 +26,9 @@ carts through their unload cycle (``world.set_cart_state``):
   front, stop for standing ones in their lane, turn round only where the circle is clear,
   and a cart held ``jam_s`` by a standing cart in front reverses ``backoff_m`` straight
   back where there is room (the fleet world's tractors may reverse), then plans again. A
-  cart with no room to turn round drives on (up to ``creep_m``) to where it can.
+  cart with no room to turn round drives a multi-point turn over harvested ground
+  (:func:`~graincart.planners.turns.plan_turn`), or, with none, drives on (up to
+  ``creep_m``) to where it can.
 * **Collision shield** (:class:`~graincart.envs.shield.CollisionShield`), last: every
   vehicle rolled 3 s ahead under its command; a pair closing below ``shield_margin_m``
   stops the vehicle whose stop resolves it (a cart before a combine); the unloading pair is
@@ -39,22 +41,24 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from graincart.envs.shield import CollisionShield
 from graincart.envs.world import World, wrap_angle
 from graincart.planners.routes import grid_graph
 from graincart.planners.tracking import SamsonGains, samson_control
-from graincart.planners.turns import Rig, curvature, footprint, plan_turn, rect_points
+from graincart.planners.turns import Rig, curvature, plan_turn, rect_points
 
 DISPATCHERS = ("heuristic", "optimising")
 MOVING_M_S = 0.3
 """A cart slower than this [m/s] stands: others route round it instead of waiting."""
 TURN_HITCH = 0.7
 """Share of the hitch limit a forward turn may reach (turning further would jackknife)."""
+TURN_CELL_M = 0.5
+"""Cell of the vehicles' raster in a turn search [m]."""
 
 
 @dataclass(frozen=True)
@@ -117,6 +121,25 @@ def _running(pick, a: np.ndarray, width: int) -> np.ndarray:
     while 2 * k <= width:
         run, k = pick(run[:-k], run[k:]), 2 * k
     return pick(run[: len(a) - width + 1], run[width - k : len(a) - k + 1])
+
+
+def _rectangle(pose, front: float, rear: float, width: float) -> shapely.Polygon:
+    """The rectangle from ``rear`` behind to ``front`` ahead of ``pose`` (x, y, theta),
+    ``width`` wide [m]."""
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    corners = [(front, width / 2), (-rear, width / 2), (-rear, -width / 2), (front, -width / 2)]
+    return shapely.Polygon([(x + c * a - s * b, y + s * a + c * b) for a, b in corners])
+
+
+def _raster(polygon: shapely.Geometry, cell_m: float):
+    """(x0, y0, blocked): the cells of ``cell_m`` over ``polygon``'s bounds from (x0, y0),
+    blocked where their centre lies inside it."""
+    x0, y0, x1, y1 = polygon.bounds
+    xs = x0 + cell_m * (np.arange(math.ceil((x1 - x0) / cell_m)) + 0.5)
+    ys = y0 + cell_m * (np.arange(math.ceil((y1 - y0) / cell_m)) + 0.5)
+    gx, gy = np.meshgrid(xs, ys)
+    return x0, y0, shapely.contains_xy(polygon, gx, gy)
 
 
 class RouteError(RuntimeError):
@@ -311,13 +334,6 @@ class FleetController:
             TURN_HITCH * v.max_hitch,
             rect_points(tractor.body_front, tractor.body_rear, 0.5 * tractor.body_width),
             rect_points(cart.bin_front, cart.bin_rear, 0.5 * cart.body_width),
-        )
-        combine = v.combine
-        self._combine_points = np.vstack(
-            [
-                rect_points(combine.body_front, combine.body_rear, 0.5 * combine.body_width),
-                rect_points(combine.header_front, -combine.header_rear, 0.5 * combine.header_width),
-            ]
         )
         self._standing_cells: dict[tuple, np.ndarray] = {}
         """Pose -> crop cells under :meth:`_standing_clear`'s points (the last few poses)."""
@@ -1064,28 +1080,19 @@ class FleetController:
     def _turn_ground(self, j: int):
         """Rig j's turn-search tests, (n, 2) points [m] -> (n,) bool: ``free`` (off standing
         crop and holes, more than ``clearance_m`` from every other vehicle's footprint as
-        it stands now, or 0.3 m less than rig j is now if that is closer) and
-        ``open_ground`` (the same, standing crop allowed)."""
-        w = self.world
-        others = [np.empty((0, 2))]
-        for k, u in enumerate(w.carts):
-            if k != j:
-                others.append(footprint(self._rig, np.array([[*u.tr[:3], u.ka[2]]]))[0])
-        for c in w.combines:
-            if not c.gone:
-                x, y, th = c.pose
-                cs, sn = math.cos(th), math.sin(th)
-                p = self._combine_points
-                others.append(
-                    np.c_[x + cs * p[:, 0] - sn * p[:, 1], y + sn * p[:, 0] + cs * p[:, 1]]
-                )
-        points = np.vstack(others)
-        tree = cKDTree(points) if len(points) else None
-        gap, crop = self.config.clearance_m, w.crop
-        if tree is not None:  # a rig standing closer than that may keep its distance
-            unit = w.carts[j]
-            now = tree.query(footprint(self._rig, np.array([[*unit.tr[:3], unit.ka[2]]]))[0])[0]
-            gap = min(gap, max(float(now.min()) - 0.3, 0.3))
+        it stands now, or than rig j's distance less 0.7 m if it stands closer) and
+        ``open_ground`` (the same, standing crop allowed). The vehicles are rasterised once
+        on cells of ``TURN_CELL_M``, each cell blocked whose centre lies within the gap plus
+        half its diagonal (a point in a clear cell keeps the gap)."""
+        w, crop = self.world, self.world.crop
+        bodies = [self._rig_polygon(u) for k, u in enumerate(w.carts) if k != j]
+        bodies += [self._combine_polygon(c) for c in w.combines if not c.gone]
+        gap = self.config.clearance_m
+        if bodies:  # a rig standing closer than that may keep its distance
+            mine = self._rig_polygon(w.carts[j])
+            gap = min(gap, max(min(mine.distance(b) for b in bodies) - 0.7, 0.1))
+        pad = gap + TURN_CELL_M / math.sqrt(2.0)
+        rasters = [_raster(body.buffer(pad), TURN_CELL_M) for body in bodies]
         ny, nx = crop.shape
         holes = crop.blocked
 
@@ -1094,14 +1101,34 @@ class FleetController:
             iy = np.floor((pts[:, 1] - crop.y0) / crop.cell_m).astype(np.int64)
             on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
             ok = on & ~holes[np.where(on, iy, 0), np.where(on, ix, 0)]
-            if tree is not None:
-                ok &= np.isinf(tree.query(pts, distance_upper_bound=gap)[0])
+            for x0, y0, blocked in rasters:
+                bx = np.floor((pts[:, 0] - x0) / TURN_CELL_M).astype(np.int64)
+                by = np.floor((pts[:, 1] - y0) / TURN_CELL_M).astype(np.int64)
+                inside = (bx >= 0) & (bx < blocked.shape[1]) & (by >= 0) & (by < blocked.shape[0])
+                ok[inside] &= ~blocked[by[inside], bx[inside]]
             return ok
 
         def free(pts: np.ndarray) -> np.ndarray:
             return crop.free_points(pts) & clear(pts)
 
         return free, clear
+
+    def _rig_polygon(self, unit) -> shapely.Geometry:
+        """The tractor's body and the cart's (bin length, wheel width) as one shape."""
+        v = self.world.vehicles
+        tractor, cart = v.tractor, v.cart
+        return shapely.union(
+            _rectangle(unit.tr[:3], tractor.body_front, tractor.body_rear, tractor.body_width),
+            _rectangle(unit.ka[:3], cart.bin_front, cart.bin_rear, cart.body_width),
+        )
+
+    def _combine_polygon(self, combine) -> shapely.Geometry:
+        """A combine's body and header as one shape."""
+        c = self.world.vehicles.combine
+        return shapely.union(
+            _rectangle(combine.pose, c.body_front, c.body_rear, c.body_width),
+            _rectangle(combine.pose, c.header_front, -c.header_rear, c.header_width),
+        )
 
     def _turning(self, j: int) -> tuple[float, float] | None:
         """Rig j's command on its multi-point turn: each move's feedback law (as planned)

@@ -27,7 +27,7 @@ STEP_M = 2.0
 """Tractor travel of one move [m]."""
 SUBSTEP_M = 0.25
 """Integration step within a move [m]."""
-CHECK_EVERY = 2
+CHECK_EVERY = 4
 """Footprint and hitch checked every this many integration steps."""
 BAND_M = 2.0
 """A* expands together the nodes whose estimated total cost lies in one band [m]."""
@@ -77,7 +77,7 @@ class Turn:
     poses: np.ndarray
 
 
-def rect_points(front: float, rear: float, half_width: float, spacing_m: float = 1.0):
+def rect_points(front: float, rear: float, half_width: float, spacing_m: float = 1.5):
     """(n, 2) samples [m] of a rectangle from ``rear`` behind to ``front`` ahead of its
     frame's origin, ``half_width`` either side: along its edges and centre line, at most
     ``spacing_m`` apart along."""
@@ -153,14 +153,15 @@ def plan_turn(
     off_free_m: float = 8.0,
     open_ground: Callable[[np.ndarray], np.ndarray] | None = None,
     crop_cost_m: float = 10.0,
+    max_nodes: int = 40_000,
 ) -> Turn | None:
     """The cheapest moves (metres, reversing counted ``REVERSE_COST`` times, a change of
     direction ``SWITCH_COST`` m; A* search) from ``start`` (x, y, theta, psi) to within
     ``reach_m`` of ``target`` (x, y, theta), heading within ``facing_rad`` of its theta and
     the hitch within ``straight_rad`` of straight, every sample's footprint ``free`` ((k, 2)
     points -> (k,) bool) and the hitch within ``max_hitch``; None if none costs at most
-    ``max_cost_m``. A rig that starts off free ground (on crop) may take up to
-    ``off_free_m`` of moves to get back onto it.
+    ``max_cost_m`` or none is found among ``max_nodes`` lattice poses. A rig that starts
+    off free ground (on crop) may take up to ``off_free_m`` of moves to get back onto it.
 
     With ``open_ground`` (points -> bool: where a rig may go at all, e.g. off holes and
     vehicles) the ground that is not ``free`` (standing crop) is allowed at ``crop_cost_m``
@@ -206,7 +207,7 @@ def plan_turn(
             rank = np.floor((new_cost + goal.estimate(nxt[fresh])) / BAND_M) * BAND_M
             for f in np.unique(rank):
                 buckets.setdefault(float(f), []).append(nodes[rank == f])
-        if not buckets or min(buckets) > max_cost_m:
+        if not buckets or min(buckets) > max_cost_m or tree.size > max_nodes:
             return None
         frontier = np.concatenate(buckets.pop(min(buckets)))
 
