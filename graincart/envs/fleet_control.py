@@ -537,7 +537,7 @@ class FleetController:
     def _flee(self, j: int) -> tuple[float, float] | None:
         """Drive away, square to its heading, from a moving combine whose next 12 s pass
         within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
-        is behind); None if none does."""
+        is behind or over standing crop, else standing); None if none does."""
         w, unit = self.world, self.world.carts[j]
         for c, speed in zip(w.combines, self._track_speed, strict=True):
             if c.state == "done":
@@ -561,12 +561,27 @@ class FleetController:
                         nx, ny = -nx, -ny
                     x, y, th = unit.tr[:3]
                     alpha = wrap_angle(math.atan2(ny, nx) - th)
-                    if abs(alpha) > 0.6 * math.pi and self._can_reverse(j):
+                    if abs(alpha) <= 0.6 * math.pi:
+                        v = self.speed if abs(alpha) < math.pi / 2 else 2.0
+                        out = self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
+                        if self._off_crop(j, out):
+                            return out
+                    if self._can_reverse(j):
                         self.plans[j].back_from = tuple(unit.tr[:2])  # the way out is behind
                         return self._reverse(j)
-                    v = self.speed if abs(alpha) < math.pi / 2 else 2.0
-                    return self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
+                    return 0.0, 0.0  # no way out off the crop: stand (the shield holds it)
         return None
+
+    def _off_crop(self, j: int, command) -> bool:
+        """Whether rig j's next 3 s under ``command`` keep its tractor (rear axle and
+        front) and cart axle off standing crop and holes (the shield's rollout)."""
+        poses = self.shield._rig_poses(j, command)
+        front = self.world.vehicles.tractor.body_front
+        x, y, th = poses[0].T
+        pts = np.vstack(
+            [poses[:, :, :2].reshape(-1, 2), np.c_[x + front * np.cos(th), y + front * np.sin(th)]]
+        )
+        return bool(self.world.crop.free_points(pts).all())
 
     def _ahead(self, j: int, k: int, reach: float) -> bool:
         """Whether cart k's tractor or cart is within ``reach`` [m] in front of tractor j."""
