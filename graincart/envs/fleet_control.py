@@ -107,6 +107,7 @@ class FleetConfig:
     shield_margin_m: float = 0.4
     creep_m: float = 80.0
     creep_speed_m_s: float = 3.0
+    flee_crop_after_s: float = 60.0
 
 
 def c_cap(world: World) -> float:
@@ -283,6 +284,7 @@ class _CartPlan:
         self.turning_at = -math.inf
         self.jam_since: float | None = None
         self.back_from: tuple[float, float] | None = None
+        self.flee_stand_since: float | None = None
         self.turn = None
         """The multi-point turn being driven (a :class:`~graincart.planners.turns.Turn`)."""
         self.turn_move, self.turn_done_m, self.turn_at = 0, 0.0, (math.nan, math.nan)
@@ -537,7 +539,9 @@ class FleetController:
     def _flee(self, j: int) -> tuple[float, float] | None:
         """Drive away, square to its heading, from a moving combine whose next 12 s pass
         within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
-        is behind or over standing crop, else standing); None if none does."""
+        is behind or over standing crop, else standing, and over the crop after
+        ``flee_crop_after_s``: the shield holds the combine meanwhile, and would let it go
+        on after ``release_after_s``); None if none does."""
         w, unit = self.world, self.world.carts[j]
         for c, speed in zip(w.combines, self._track_speed, strict=True):
             if c.state == "done":
@@ -561,15 +565,21 @@ class FleetController:
                         nx, ny = -nx, -ny
                     x, y, th = unit.tr[:3]
                     alpha = wrap_angle(math.atan2(ny, nx) - th)
-                    if abs(alpha) <= 0.6 * math.pi:
-                        v = self.speed if abs(alpha) < math.pi / 2 else 2.0
-                        out = self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
-                        if self._off_crop(j, out):
-                            return out
+                    plan, now = self.plans[j], w.time_s
+                    v = self.speed if abs(alpha) < math.pi / 2 else 2.0
+                    out = self._command(v, v * 2.0 * math.sin(alpha) / 10.0)
+                    ahead = abs(alpha) <= 0.6 * math.pi
+                    if ahead and self._off_crop(j, out):
+                        return out
                     if self._can_reverse(j):
-                        self.plans[j].back_from = tuple(unit.tr[:2])  # the way out is behind
+                        plan.back_from = tuple(unit.tr[:2])  # the way out is behind
                         return self._reverse(j)
+                    if plan.flee_stand_since is None:
+                        plan.flee_stand_since = now
+                    if ahead and now - plan.flee_stand_since >= self.config.flee_crop_after_s:
+                        return out  # the combine held that long: over the crop, not into it
                     return 0.0, 0.0  # no way out off the crop: stand (the shield holds it)
+        self.plans[j].flee_stand_since = None
         return None
 
     def _off_crop(self, j: int, command) -> bool:
