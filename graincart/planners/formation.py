@@ -92,10 +92,10 @@ class PlannerConfig:
         collision_slots: closest circle pairs constrained per sample (more are added when
             a solution violates a pair).
         solver: ``"casadi"`` or ``"slsqp"``.
-        sample_slots: CasADi only: most samples the NLP holds (built for counts in steps
-            of 8 up to this, as needed); a window's ``n_points`` are screened into them by
-            constraint generation (solve, check every sample, add the violated ones,
-            re-solve warm), and a window that needs more solves every sample. None solves
+        sample_slots: CasADi only: most samples the NLP holds (built for each count up to
+            16 and in steps of 8 above, as needed); a window's ``n_points`` are screened
+            into them by constraint generation (solve, check every sample, add the violated
+            ones, re-solve warm), and a window that needs more solves every sample. None solves
             every sample, as SLSQP (the reference) always does.
         min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
         max_iter: SQP iteration limit.
@@ -470,7 +470,8 @@ class _Discard:
 
 
 SQP_TOL = 1e-8  # sqpmethod's primal and dual tolerance; also the screening threshold
-SIZE_STEP = 8  # screened NLPs are built for sample counts in steps of this
+SIZE_STEP = 8  # screened NLPs above EXACT_SIZES samples are built in steps of this
+EXACT_SIZES = 16  # screened NLPs up to this many samples are built for their exact count
 
 
 class CasadiSolver:
@@ -493,10 +494,13 @@ class CasadiSolver:
         self.last = None  # the NLP of the last solve (for its stats())
 
     def _size(self, n: int) -> int:
-        """Sample slots of the NLP that solves a problem of ``n`` samples: ``n`` rounded up
-        to a multiple of ``SIZE_STEP`` within ``sample_slots``, else ``n``."""
+        """Sample slots of the NLP that solves a problem of ``n`` samples: ``n`` up to
+        ``EXACT_SIZES``, above that ``n`` rounded up to a multiple of ``SIZE_STEP`` within
+        ``sample_slots``; ``n`` without screening. Unused slots cost QP time (a first
+        solve's, of most SQP iterations, 20 % more in 1-7 padded slots of 16), so the
+        first screened subsets (8-16 samples) get an NLP of their own size."""
         k = self.config.sample_slots
-        if k is None or k >= self.config.n_points or n > k:
+        if k is None or k >= self.config.n_points or n > k or n <= EXACT_SIZES:
             return n
         return min(-(-n // SIZE_STEP) * SIZE_STEP, k)
 
