@@ -37,10 +37,13 @@ def test_compiled_function_agrees_and_compiles_once(cache, monkeypatch):
     assert calls == [] and sorted(cache.glob("*.so")) == libraries
 
 
-def test_no_compiler_falls_back_to_none(cache, monkeypatch):
+def test_no_compiler_falls_back_to_none_with_one_warning(cache, monkeypatch):
     monkeypatch.setattr(codegen, "CC", "no-such-compiler-graincart")
-    with pytest.warns(UserWarning, match="no C compiler"):
+    codegen._warn_no_compiler.cache_clear()
+    with pytest.warns(UserWarning, match="no C compiler") as record:
         assert codegen.compiled(_function()) is None
+        assert codegen.compiled(_function()) is None  # a second function: no second warning
+    assert len([w for w in record if "no C compiler" in str(w.message)]) == 1
     assert not cache.exists() or not list(cache.glob("*.so"))
 
 

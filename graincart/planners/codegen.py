@@ -1,18 +1,19 @@
 """CasADi functions compiled to C once and cached on disk, keyed by their generated source.
 
-The formation NLP's Lagrangian Hessian and constraint Jacobian, and the window's affine maps
-and screening checks, run in CasADi's virtual machines; compiled by a C compiler they run
-several times faster (benchmarks/planner_speed.py ``--codegen``). Compiling the functions
-of one window shape takes a few seconds, so the shared library is kept under
-:func:`cache_dir` with the SHA-256 of the C source, the compiler flags and the CasADi
-version in its name: the same problem structure (vehicles, offset, sample slots, fixed
-coefficients) compiles once per machine, not once per run. Without a
-compiler, or when compiling fails, :func:`compiled` returns None and the caller keeps the
-SX function.
+The formation NLP's constraints, Lagrangian Hessian and constraint Jacobian, and the
+window's affine maps and screening checks, run in CasADi's virtual machines; compiled by a C
+compiler they run several times faster (benchmarks/planner_speed.py ``--codegen``).
+Compiling the functions of one window shape takes a few seconds, so the shared library is
+kept under :func:`cache_dir` with the SHA-256 of the C source, the compiler flags and the
+CasADi version in its name: the same problem structure (vehicles, offset, sample slots,
+fixed coefficients) compiles once per machine, not once per run. Without a compiler (one
+warning a process), or when compiling fails, :func:`compiled` returns None and the caller
+keeps the SX function.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -33,6 +34,16 @@ def cache_dir() -> Path:
     return Path(root) / "codegen"
 
 
+@functools.cache
+def _warn_no_compiler(cc: str) -> None:
+    """Say once per process (and compiler) that codegen stays interpreted."""
+    warnings.warn(
+        f"codegen: no C compiler {cc!r}: the planner's functions stay interpreted "
+        "(slower; set $CC to a C compiler)",
+        stacklevel=3,
+    )
+
+
 def compiled(function, timeout_s: float = 600.0):
     """``function`` (a CasADi Function) compiled to a shared library, loaded as an external
     Function of the same name and signature; None when no compiler is found or compiling
@@ -49,7 +60,7 @@ def compiled(function, timeout_s: float = 600.0):
     library = folder / f"{name}_{key.hexdigest()[:20]}.so"
     if not library.exists():
         if shutil.which(CC) is None:
-            warnings.warn(f"codegen: no C compiler {CC!r}: {name} stays interpreted", stacklevel=2)
+            _warn_no_compiler(CC)
             return None
         folder.mkdir(parents=True, exist_ok=True)
         stem = library.with_suffix(f".{os.getpid()}")

@@ -100,8 +100,8 @@ class PlannerConfig:
         min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
         max_iter: SQP iteration limit.
         tol: feasibility tolerance of the final check, in constraint units.
-        codegen: CasADi only: compile the NLPs' Hessian and Jacobian and the window's
-            affine maps and screening checks to C, cached on disk
+        codegen: CasADi only: compile the NLPs' constraints, Hessian and Jacobian and the
+            window's affine maps and screening checks to C, cached on disk
             (:mod:`graincart.planners.codegen`; the first use of a problem shape compiles
             for a few seconds, later runs load it); a machine without a compiler stays
             interpreted.
@@ -539,6 +539,8 @@ class CasadiSolver:
             "tol_pr": SQP_TOL,
             "tol_du": SQP_TOL,
             "error_on_fail": False,
+            "calc_lam_p": False,  # (unused) and so no derivatives of the constraints in p,
+            "no_nlp_grad": True,  # which a compiled oracle (below) does not have
         }
         nlp = {"x": x, "p": ca.vertcat(*[ca.vec(q) for q in params]), "f": z, "g": g}
         jac, hess = _structured_derivatives(ca, nlp, v, cfg, n, nfree)
@@ -547,8 +549,10 @@ class CasadiSolver:
 
             hess_c = compiled(hess)
             jac_c = hess_c and compiled(jac)
-            if jac_c is not None:
-                jac, hess = jac_c, hess_c
+            fg = ca.Function("nlp_fg", [x, nlp["p"]], [z, g], ["x", "p"], ["f", "g"])
+            fg_c = jac_c and compiled(fg)
+            if fg_c is not None:  # the line search's constraints too (an SX VM: 20-60 us)
+                jac, hess, nlp = jac_c, hess_c, _oracle(ca, fg_c)
         opts = {**opts, "hess_lag": hess, "jac_fg": jac}
         return _BufferedNlp(ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
 
@@ -625,6 +629,14 @@ class CasadiSolver:
         if status != "Solve_Succeeded":  # its qpOASES would hot-start the next solves from
             solver.fresh_memory()  # the failed one, and fail them
         return xs[:-1], float(xs[-1]), status
+
+
+def _oracle(ca, fg):
+    """An nlpsol oracle (x, p) -> (f, g) that calls ``fg``, a Function of that signature
+    (compiled: sqpmethod then evaluates the constraints without its SX virtual machine;
+    its derivatives come from ``jac_fg`` and ``hess_lag``)."""
+    x, p = ca.MX.sym("x", fg.size1_in(0)), ca.MX.sym("p", fg.size1_in(1))
+    return ca.Function("nlp", [x, p], fg(x, p), ["x", "p"], ["f", "g"])
 
 
 def _put(buffer: np.ndarray, at: int, block: np.ndarray) -> int:
