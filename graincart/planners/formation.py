@@ -388,7 +388,7 @@ def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[
 def slots_from_gaps(gaps: np.ndarray, vehicles: VehicleSet, k: int, margin: float) -> dict:
     """Slot arrays (N, k) holding the ``k`` smallest-gap circle pairs of ``vehicles`` (the
     columns of :func:`pair_gaps`) at each sample; ``d`` = r_i + r_j + ``margin``."""
-    pick = np.argsort(gaps, axis=1, kind="stable")[:, :k]
+    pick = np.argsort(gaps, axis=1)[:, :k]  # (not kind="stable": 2.5 times slower)
     sel = _circle_table(vehicles)[2][pick]
     out = {key: sel[..., i] for i, key in enumerate(SLOT_KEYS)}
     out["d"] = out["d"] + margin
@@ -621,8 +621,7 @@ class CasadiSolver:
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
         ubg = solver.inputs["ubg"].reshape(rows, size)
         ubg[:, :n], ubg[:, n:] = 0.0, np.inf
-        with _quiet_stdout():
-            out = solver()
+        out = solver()
         xs = out["x"].copy()
         prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
         status = solver.stats()["return_status"]
@@ -697,6 +696,12 @@ class _BufferedNlp(_Buffered):
         super().__init__(function)
         self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
         self.inputs["lbg"][:] = -np.inf
+
+    def _bind(self) -> None:
+        """:meth:`_Buffered._bind` with stdout silenced: qpOASES prints its banner when a
+        memory of the NLP is made (its solves print nothing at ``printLevel`` none)."""
+        with _quiet_stdout():
+            super()._bind()
 
 
 def _symbolic_samples(ca, n: int, length) -> tuple[WindowSamples, list]:
@@ -1791,8 +1796,13 @@ def _indices(n: int, parts, without=None) -> np.ndarray:
 def _seed_samples(excess: np.ndarray) -> np.ndarray:
     """First screened subset: ``SCREEN_SPREAD`` samples spread over the window and the
     largest sample of each column of ``excess`` (at the start)."""
-    spread = np.round(np.linspace(0, len(excess) - 1, SCREEN_SPREAD)).astype(int)
-    return _indices(len(excess), [spread, np.argmax(excess, axis=0)])
+    return _indices(len(excess), [_spread(len(excess)), np.argmax(excess, axis=0)])
+
+
+@functools.lru_cache(maxsize=8)
+def _spread(n: int) -> np.ndarray:
+    """``SCREEN_SPREAD`` sample indices spread evenly over ``n`` samples."""
+    return np.round(np.linspace(0, n - 1, SCREEN_SPREAD)).astype(int)
 
 
 def _subsample(samples: WindowSamples, idx: np.ndarray) -> WindowSamples:
