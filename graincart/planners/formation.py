@@ -469,6 +469,8 @@ class _Discard:
         pass
 
 
+SOLVED = "Solve_Succeeded"  # sqpmethod's status of a converged solve (its only success)
+SOLVER_ERROR = "Solver_Error"  # a failed solve whose stats name no failure
 SQP_TOL = 1e-8  # sqpmethod's primal and dual tolerance; also the screening threshold
 SIZE_STEP = 8  # screened NLPs above EXACT_SIZES samples are built in steps of this
 EXACT_SIZES = 16  # screened NLPs up to this many samples are built for their exact count
@@ -538,7 +540,7 @@ class CasadiSolver:
             "max_iter": cfg.max_iter,
             "tol_pr": SQP_TOL,
             "tol_du": SQP_TOL,
-            "error_on_fail": False,
+            "error_on_fail": True,  # (see solve)
             "calc_lam_p": False,  # (unused) and so no derivatives of the constraints in p,
             "no_nlp_grad": True,  # which a compiled oracle (below) does not have
         }
@@ -621,11 +623,16 @@ class CasadiSolver:
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
         ubg = solver.inputs["ubg"].reshape(rows, size)
         ubg[:, :n], ubg[:, n:] = 0.0, np.inf
-        out = solver()
+        try:  # error_on_fail: a solve raises unless it converged (success), its output set
+            solver()
+            status = SOLVED
+        except RuntimeError:  # (stats() takes 50 us a call: read on failures only)
+            status = solver.stats().get("return_status", SOLVER_ERROR)
+            status = SOLVER_ERROR if status == SOLVED else status  # raised in a QP, say
+        out = solver.outputs
         xs = out["x"].copy()
         prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
-        status = solver.stats()["return_status"]
-        if status != "Solve_Succeeded":  # its qpOASES would hot-start the next solves from
+        if status != SOLVED:  # its qpOASES would hot-start the next solves from
             solver.fresh_memory()  # the failed one, and fail them
         return xs[:-1], float(xs[-1]), status
 
