@@ -16,8 +16,11 @@ subset of the samples (``PlannerConfig.sample_slots``): ``casadi_rounds_mean`` i
 solves per window solve, ``casadi_samples_max`` the most samples in one NLP and
 ``casadi_fallbacks`` the window solves that ended on every sample; SLSQP solves every sample.
 The first CasADi call (first window) builds the NLP and is not timed: ``build_s`` = that call
-minus the steady median on the same window (a fallback builds the full NLP when timed).
-Medians pool every timed solve over windows and repeats. ``objective_gap`` is the largest
+minus the steady median on the same window; an untimed solve of each other window builds
+the NLP sizes it needs first. A later solve can still need a size new to the solver (its
+path depends on the qpOASES hot starts before it; a fallback builds the full NLP): it is
+timed, counted in ``casadi_builds_timed`` and left out of the profile. Medians pool every
+timed solve over windows and repeats. ``objective_gap`` is the largest
 over windows of |J_casadi - J_slsqp| / max(|J_casadi|, |J_slsqp|), J = max dev^2.
 
 Targets (issue 9): the CasADi median <= 5 ms at 100 points, >= 100x faster than SLSQP at an
@@ -110,8 +113,10 @@ class Run:
     statuses: set[str] = field(default_factory=set)
     violations: int = 0
     first_s: float = float("nan")  # construction + first solve of the first window
-    stats: list[dict] = field(default_factory=list)  # CasADi stats of every timed NLP call
-    nlp_calls: list[tuple[float, float]] = field(default_factory=list)  # (wall, CPU) [s]
+    stats: list[dict] = field(default_factory=list)  # CasADi stats of the profiled NLP calls
+    nlp_calls: list[tuple[float, float]] = field(default_factory=list)  # (wall, CPU) [s] of them
+    profiled: list[tuple[float, float]] = field(default_factory=list)  # their window solves
+    builds_timed: int = 0  # timed CasADi window solves that built an NLP (not profiled)
     instructions: dict = field(default_factory=dict)  # CasADi: SX instructions per sample slot
 
     def pooled(self, attr: str, windows) -> list[float]:
@@ -227,11 +232,15 @@ def measure(
         bar.set_description(f"{label} build + first solve")
         wall, *_ = timed_solve(solver, windows[0], cfg, vehicles, offset)
         run.first_s = construct + wall
+        for w in windows[1:]:  # and the NLP sizes the other windows need first
+            timed_solve(solver, w, cfg, vehicles, offset)
         bar.update()
     for r in range(repeats):
         for i, w in enumerate(windows):
             bar.set_description(f"{label} rep {r + 1}/{repeats} w{i}")
+            n_built = len(built_nlps(solver.inner)) if kind == "casadi" else 0
             wall, cpu, win, bad, calls = timed_solve(solver, w, cfg, vehicles, offset)
+            built = kind == "casadi" and len(built_nlps(solver.inner)) > n_built
             if kind != "casadi" and r == 0 and i == 0:
                 run.first_s = construct + wall
             run.wall.setdefault(i, []).append(wall)
@@ -243,8 +252,11 @@ def measure(
             run.fallbacks += calls[0][3] < cfg.n_points == calls[-1][3]
             run.statuses.add(str(win.status))
             run.violations += len(bad)
-            run.nlp_calls += [(c[0], c[1]) for c in calls]
-            run.stats += [c[2] for c in calls if c[2] is not None]
+            run.builds_timed += built
+            if not built:  # a solve that built an NLP (a size new to it) is timed, not profiled
+                run.profiled.append((wall, cpu))
+                run.nlp_calls += [(c[0], c[1]) for c in calls]
+                run.stats += [c[2] for c in calls if c[2] is not None]
             bar.update()
     if kind == "casadi" and not codegen:  # the largest NLP built: size per sample slot
         (_, slots), nlp = max(built_nlps(solver.inner).items(), key=lambda kv: kv[0][1])
@@ -337,9 +349,10 @@ def profile(run: Run) -> dict:
     ``linesearch - nlp_fg`` (its own work, a lower bound). ``rest`` is the NLP call's time
     outside the stats (nlpsol argument handling, ``CasadiSolver.solve``'s parameter assembly
     and stdout silencing); ``window`` is ``_solve_window``'s work around the NLP calls (slot
-    selection, every-pair collision and constraint check).
+    selection, every-pair collision and constraint check). Timed solves that built an NLP
+    (``casadi_builds_timed``) are left out.
     """
-    n = sum(len(v) for v in run.wall.values())
+    n = len(run.profiled)
     if not run.stats or not n:
         return {}
     keys = sorted({k[len("t_wall_") :] for s in run.stats for k in s if k.startswith("t_wall_")})
@@ -359,8 +372,8 @@ def profile(run: Run) -> dict:
         }
     nlp_wall = sum(c[0] for c in run.nlp_calls) / n
     nlp_cpu = sum(c[1] for c in run.nlp_calls) / n
-    window_wall = sum(sum(v) for v in run.wall.values()) / n
-    window_cpu = sum(sum(v) for v in run.cpu.values()) / n
+    window_wall = sum(w for w, _ in run.profiled) / n
+    window_cpu = sum(c for _, c in run.profiled) / n
     parts["rest of the NLP call"] = {
         "wall_s": nlp_wall - sum(v["wall_s"] for v in parts.values()),
         "proc_s": nlp_cpu - sum(v["proc_s"] for v in parts.values()),
@@ -407,6 +420,7 @@ def summarise(n_params, n_points, windows, runs: dict[str, Run]) -> dict:
         row[f"{kind}_rounds_mean"] = statistics.mean(run.rounds) if run.rounds else 0.0
         row[f"{kind}_samples_max"] = max(run.samples) if run.samples else 0
         row[f"{kind}_fallbacks"] = run.fallbacks
+        row[f"{kind}_builds_timed"] = run.builds_timed
         row[f"{kind}_feasible"] = run.feasible
         row[f"{kind}_objectives"] = [statistics.median(run.objective[i]) for i in common]
     row["nominal_min_gap_m"] = [windows[i].nominal_gap_m for i in common]
