@@ -1157,7 +1157,7 @@ def _checks(chain, samples, vehicles, cfg):
 def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
     """Every constraint of eq. 13, all circle pairs, checked at every sample, from the
     output of ``_evaluate``."""
-    gaps = gaps - vehicles.clearance_margin
+    clearance = gaps.min(axis=1) - vehicles.clearance_margin  # the closest pair's [m]
     steer = np.arctan(
         np.maximum(t["steer_hi"], t["steer_lo"]) + math.tan(vehicles.tractor.max_steer)
     )
@@ -1170,7 +1170,7 @@ def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
         "hitch": (np.arccos(cos_hitch), vehicles.max_hitch, 1),
         "spout": (spout, vehicles.cart.spout_radius, 1),
         "progress": (cfg.min_progress - t["progress"], cfg.min_progress, -1),
-        "collision": (gaps.min(axis=1), 0.0, -1),
+        "collision": (clearance, 0.0, -1),
     }
     out = []
     for name, (value, bound, sign) in checks.items():
@@ -1771,8 +1771,12 @@ SCREEN_ROUNDS = 12  # screened solves before a window falls back to every sample
 def _excess(terms: dict, z: float, gaps: np.ndarray, vehicles: VehicleSet) -> np.ndarray:
     """Each constraint of eq. 13 at every sample, (N, 8), > 0 when violated: dev^2 - z [m^2],
     the terms of ``formation_terms`` and the clearance shortfall over all pairs [m]."""
-    cols = [terms["dev_sq"] - z] + [terms[key] for key in _G_ORDER]
-    return np.column_stack([*cols, vehicles.clearance_margin - gaps.min(axis=1)])
+    out = np.empty((len(gaps), len(_G_ORDER) + 2))
+    out[:, 0] = terms["dev_sq"] - z
+    for i, key in enumerate(_G_ORDER, start=1):
+        out[:, i] = terms[key]
+    out[:, -1] = vehicles.clearance_margin - gaps.min(axis=1)
+    return out
 
 
 def _peaks(excess: np.ndarray, subset: np.ndarray) -> np.ndarray:
