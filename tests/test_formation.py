@@ -162,6 +162,38 @@ def _screened_and_full(window, n_points, sample_slots=FM.PlannerConfig.sample_sl
     return out
 
 
+def test_a_failed_nlp_solve_reports_sqpmethods_status_and_the_next_converges(window):
+    """CasadiSolver.solve reads the status of a failed solve (sqpmethod raises on it): at
+    an iteration limit of 2 from the zero start, Maximum_Iterations_Exceeded and that
+    iterate; the same NLP then converges from the start again (a fresh qpOASES memory)."""
+    traj, vs = window, full_scale()
+    offset = tuple(float(v) for v in vs.nominal_offset())
+    s0, s1 = (float(x) for x in traj.sigma([traj.t_start, traj.t_end]))
+    samples = FM.WindowSamples.from_trajectory(traj, s0, s1, 100)
+    fixed, subset = np.zeros((2, 0)), np.arange(0, 100, 9)
+    affine = FM._affine_columns(samples, fixed, 5, offset)
+    gaps, _ = FM.pair_gaps(FM.formation_poses(np.zeros(10), samples, vs, offset), vs)
+    slots = FM.slots_from_gaps(gaps[subset], vs, 6, vs.clearance_margin)
+    outcomes = []
+    for max_iter in (2, 50):
+        solver = FM.CasadiSolver(vs, offset, FM.PlannerConfig(max_iter=max_iter))
+        for _ in range(2):  # the second solve runs on the memory the first left
+            prob = FM._Problem(
+                FM._subsample(samples, subset),
+                fixed,
+                slots,
+                np.zeros(10),
+                subset=subset,
+                affine=affine,
+            )
+            outcomes.append(solver.solve(prob))
+    (x_a, _, failed), (x_b, _, again), (x_c, z, solved), (_, _, solved_again) = outcomes
+    assert failed == again == "Maximum_Iterations_Exceeded"
+    np.testing.assert_array_equal(x_a, x_b)  # the failure's memory was not reused
+    assert solved == solved_again == FM.SOLVED and np.isfinite(z)
+    assert np.abs(x_a - x_c).max() > 1e-3  # the failed iterate is not the optimum
+
+
 def _assert_same_optimum(screened, full, n_points):
     (win, bad, _), (ref, ref_bad, ref_calls) = screened, full
     assert ref_calls == [n_points] * len(ref_calls) and not ref_bad
