@@ -92,16 +92,16 @@ class PlannerConfig:
         collision_slots: closest circle pairs constrained per sample (more are added when
             a solution violates a pair).
         solver: ``"casadi"`` or ``"slsqp"``.
-        sample_slots: CasADi only: most samples the NLP holds (built for counts in steps
-            of 8 up to this, as needed); a window's ``n_points`` are screened into them by
-            constraint generation (solve, check every sample, add the violated ones,
-            re-solve warm), and a window that needs more solves every sample. None solves
+        sample_slots: CasADi only: most samples the NLP holds (built for each count up to
+            16 and in steps of 8 above, as needed); a window's ``n_points`` are screened
+            into them by constraint generation (solve, check every sample, add the violated
+            ones, re-solve warm), and a window that needs more solves every sample. None solves
             every sample, as SLSQP (the reference) always does.
         min_progress: lower bound on d(cart)/d(sigma) along the combine heading.
         max_iter: SQP iteration limit.
         tol: feasibility tolerance of the final check, in constraint units.
-        codegen: CasADi only: compile the NLPs' Hessian and Jacobian and the window's
-            affine maps and screening checks to C, cached on disk
+        codegen: CasADi only: compile the NLPs' constraints, Hessian and Jacobian and the
+            window's affine maps and screening checks to C, cached on disk
             (:mod:`graincart.planners.codegen`; the first use of a problem shape compiles
             for a few seconds, later runs load it); a machine without a compiler stays
             interpreted.
@@ -388,7 +388,7 @@ def pair_gaps(poses: Poses, vehicles: VehicleSet, margin: float = 0.0) -> tuple[
 def slots_from_gaps(gaps: np.ndarray, vehicles: VehicleSet, k: int, margin: float) -> dict:
     """Slot arrays (N, k) holding the ``k`` smallest-gap circle pairs of ``vehicles`` (the
     columns of :func:`pair_gaps`) at each sample; ``d`` = r_i + r_j + ``margin``."""
-    pick = np.argsort(gaps, axis=1, kind="stable")[:, :k]
+    pick = np.argsort(gaps, axis=1)[:, :k]  # (not kind="stable": 2.5 times slower)
     sel = _circle_table(vehicles)[2][pick]
     out = {key: sel[..., i] for i, key in enumerate(SLOT_KEYS)}
     out["d"] = out["d"] + margin
@@ -469,8 +469,11 @@ class _Discard:
         pass
 
 
+SOLVED = "Solve_Succeeded"  # sqpmethod's status of a converged solve (its only success)
+SOLVER_ERROR = "Solver_Error"  # a failed solve whose stats name no failure
 SQP_TOL = 1e-8  # sqpmethod's primal and dual tolerance; also the screening threshold
-SIZE_STEP = 8  # screened NLPs are built for sample counts in steps of this
+SIZE_STEP = 8  # screened NLPs above EXACT_SIZES samples are built in steps of this
+EXACT_SIZES = 16  # screened NLPs up to this many samples are built for their exact count
 
 
 class CasadiSolver:
@@ -493,10 +496,13 @@ class CasadiSolver:
         self.last = None  # the NLP of the last solve (for its stats())
 
     def _size(self, n: int) -> int:
-        """Sample slots of the NLP that solves a problem of ``n`` samples: ``n`` rounded up
-        to a multiple of ``SIZE_STEP`` within ``sample_slots``, else ``n``."""
+        """Sample slots of the NLP that solves a problem of ``n`` samples: ``n`` up to
+        ``EXACT_SIZES``, above that ``n`` rounded up to a multiple of ``SIZE_STEP`` within
+        ``sample_slots``; ``n`` without screening. Unused slots cost QP time (a first
+        solve's, of most SQP iterations, 20 % more in 1-7 padded slots of 16), so the
+        first screened subsets (8-16 samples) get an NLP of their own size."""
         k = self.config.sample_slots
-        if k is None or k >= self.config.n_points or n > k:
+        if k is None or k >= self.config.n_points or n > k or n <= EXACT_SIZES:
             return n
         return min(-(-n // SIZE_STEP) * SIZE_STEP, k)
 
@@ -534,7 +540,9 @@ class CasadiSolver:
             "max_iter": cfg.max_iter,
             "tol_pr": SQP_TOL,
             "tol_du": SQP_TOL,
-            "error_on_fail": False,
+            "error_on_fail": True,  # (see solve)
+            "calc_lam_p": False,  # (unused) and so no derivatives of the constraints in p,
+            "no_nlp_grad": True,  # which a compiled oracle (below) does not have
         }
         nlp = {"x": x, "p": ca.vertcat(*[ca.vec(q) for q in params]), "f": z, "g": g}
         jac, hess = _structured_derivatives(ca, nlp, v, cfg, n, nfree)
@@ -543,8 +551,10 @@ class CasadiSolver:
 
             hess_c = compiled(hess)
             jac_c = hess_c and compiled(jac)
-            if jac_c is not None:
-                jac, hess = jac_c, hess_c
+            fg = ca.Function("nlp_fg", [x, nlp["p"]], [z, g], ["x", "p"], ["f", "g"])
+            fg_c = jac_c and compiled(fg)
+            if fg_c is not None:  # the line search's constraints too (an SX VM: 20-60 us)
+                jac, hess, nlp = jac_c, hess_c, _oracle(ca, fg_c)
         opts = {**opts, "hess_lag": hess, "jac_fg": jac}
         return _BufferedNlp(ca.nlpsol(f"formation{n_fixed}_{n}", "sqpmethod", nlp, opts))
 
@@ -613,14 +623,26 @@ class CasadiSolver:
             lam[:m, : prob.lam_g0.shape[1]] = prob.lam_g0[:m]
         ubg = solver.inputs["ubg"].reshape(rows, size)
         ubg[:, :n], ubg[:, n:] = 0.0, np.inf
-        with _quiet_stdout():
-            out = solver()
+        try:  # error_on_fail: a solve raises unless it converged (success), its output set
+            solver()
+            status = SOLVED
+        except RuntimeError:  # (stats() takes 50 us a call: read on failures only)
+            status = solver.stats().get("return_status", SOLVER_ERROR)
+            status = SOLVER_ERROR if status == SOLVED else status  # raised in a QP, say
+        out = solver.outputs
         xs = out["x"].copy()
         prob.lam_g = out["lam_g"].reshape(rows, size)[:, :n].copy()
-        status = solver.stats()["return_status"]
-        if status != "Solve_Succeeded":  # its qpOASES would hot-start the next solves from
+        if status != SOLVED:  # its qpOASES would hot-start the next solves from
             solver.fresh_memory()  # the failed one, and fail them
         return xs[:-1], float(xs[-1]), status
+
+
+def _oracle(ca, fg):
+    """An nlpsol oracle (x, p) -> (f, g) that calls ``fg``, a Function of that signature
+    (compiled: sqpmethod then evaluates the constraints without its SX virtual machine;
+    its derivatives come from ``jac_fg`` and ``hess_lag``)."""
+    x, p = ca.MX.sym("x", fg.size1_in(0)), ca.MX.sym("p", fg.size1_in(1))
+    return ca.Function("nlp", [x, p], fg(x, p), ["x", "p"], ["f", "g"])
 
 
 def _put(buffer: np.ndarray, at: int, block: np.ndarray) -> int:
@@ -681,6 +703,12 @@ class _BufferedNlp(_Buffered):
         super().__init__(function)
         self.inputs["lbx"][:], self.inputs["ubx"][:] = -np.inf, np.inf  # nlpsol's defaults
         self.inputs["lbg"][:] = -np.inf
+
+    def _bind(self) -> None:
+        """:meth:`_Buffered._bind` with stdout silenced: qpOASES prints its banner when a
+        memory of the NLP is made (its solves print nothing at ``printLevel`` none)."""
+        with _quiet_stdout():
+            super()._bind()
 
 
 def _symbolic_samples(ca, n: int, length) -> tuple[WindowSamples, list]:
@@ -1129,7 +1157,7 @@ def _checks(chain, samples, vehicles, cfg):
 def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
     """Every constraint of eq. 13, all circle pairs, checked at every sample, from the
     output of ``_evaluate``."""
-    gaps = gaps - vehicles.clearance_margin
+    clearance = gaps.min(axis=1) - vehicles.clearance_margin  # the closest pair's [m]
     steer = np.arctan(
         np.maximum(t["steer_hi"], t["steer_lo"]) + math.tan(vehicles.tractor.max_steer)
     )
@@ -1142,7 +1170,7 @@ def _violations(t, gaps, samples, vehicles, cfg, times) -> list[Violation]:
         "hitch": (np.arccos(cos_hitch), vehicles.max_hitch, 1),
         "spout": (spout, vehicles.cart.spout_radius, 1),
         "progress": (cfg.min_progress - t["progress"], cfg.min_progress, -1),
-        "collision": (gaps.min(axis=1), 0.0, -1),
+        "collision": (clearance, 0.0, -1),
     }
     out = []
     for name, (value, bound, sign) in checks.items():
@@ -1743,8 +1771,12 @@ SCREEN_ROUNDS = 12  # screened solves before a window falls back to every sample
 def _excess(terms: dict, z: float, gaps: np.ndarray, vehicles: VehicleSet) -> np.ndarray:
     """Each constraint of eq. 13 at every sample, (N, 8), > 0 when violated: dev^2 - z [m^2],
     the terms of ``formation_terms`` and the clearance shortfall over all pairs [m]."""
-    cols = [terms["dev_sq"] - z] + [terms[key] for key in _G_ORDER]
-    return np.column_stack([*cols, vehicles.clearance_margin - gaps.min(axis=1)])
+    out = np.empty((len(gaps), len(_G_ORDER) + 2))
+    out[:, 0] = terms["dev_sq"] - z
+    for i, key in enumerate(_G_ORDER, start=1):
+        out[:, i] = terms[key]
+    out[:, -1] = vehicles.clearance_margin - gaps.min(axis=1)
+    return out
 
 
 def _peaks(excess: np.ndarray, subset: np.ndarray) -> np.ndarray:
@@ -1775,8 +1807,13 @@ def _indices(n: int, parts, without=None) -> np.ndarray:
 def _seed_samples(excess: np.ndarray) -> np.ndarray:
     """First screened subset: ``SCREEN_SPREAD`` samples spread over the window and the
     largest sample of each column of ``excess`` (at the start)."""
-    spread = np.round(np.linspace(0, len(excess) - 1, SCREEN_SPREAD)).astype(int)
-    return _indices(len(excess), [spread, np.argmax(excess, axis=0)])
+    return _indices(len(excess), [_spread(len(excess)), np.argmax(excess, axis=0)])
+
+
+@functools.lru_cache(maxsize=8)
+def _spread(n: int) -> np.ndarray:
+    """``SCREEN_SPREAD`` sample indices spread evenly over ``n`` samples."""
+    return np.round(np.linspace(0, n - 1, SCREEN_SPREAD)).astype(int)
 
 
 def _subsample(samples: WindowSamples, idx: np.ndarray) -> WindowSamples:
