@@ -1027,11 +1027,6 @@ class FleetController:
         if off and not self._line_free(unit.tr[:2], (tx, ty)):
             plan.path = plan.goal = None  # off its path, across standing crop: plan again
             return 0.0, 0.0
-        end = path[-1]
-        behind = abs(wrap_angle(math.atan2(end[1] - y, end[0] - x) - th)) > 0.75 * math.pi
-        if k >= len(path) - 3 and behind and remaining < 2.0 * cfg.turn_radius_m:
-            if self._can_reverse(j):
-                return self._reverse(j)  # overshot its path's end: back up to it
         if abs(alpha) > math.pi / 2:  # behind: turn round where there is room
             side = math.copysign(1.0, alpha)
             if not self._room_to_turn(unit.tr[:3], side):
