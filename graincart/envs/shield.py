@@ -87,6 +87,7 @@ class CollisionShield:
         with nothing."""
         self._released_until: dict[int, float] = {}
         self.times = np.arange(step_s, horizon_s + 1e-9, step_s)
+        self._horizon_s = float(self.times[-1])
         combine = v.combine.outline()
         self._boxes_combine = np.array([axis_box(combine["body"]), axis_box(combine["header"])])
         self._boxes_rig = np.array(
@@ -152,20 +153,22 @@ class CollisionShield:
         """Vehicle pairs that could come within the margin over the horizon."""
         w = self.world
         n_c = len(w.combines)
-        centres = [c.pose[:2] for c in w.combines] + [u.tr[:2] for u in w.carts]
-        speeds = [math.hypot(*c.vel[:2]) + 0.5 for c in w.combines]
+        # (x, y, speed, reach) of each vehicle
+        reach_c, reach_r = self._reach_combine, self._reach_rig
+        near = [(*c.pose[:2], math.hypot(*c.vel[:2]) + 0.5, reach_c) for c in w.combines]
         for cmd, u in zip(commands, w.carts, strict=True):
-            speeds.append(max(abs(cmd[0]), math.hypot(*u.tr[3:5])))
-        reach = [self._reach_combine] * n_c + [self._reach_rig] * len(w.carts)
-        horizon = float(self.times[-1])
+            tr = u.tr
+            near.append((tr[0], tr[1], max(abs(cmd[0]), math.hypot(tr[3], tr[4])), reach_r))
+        horizon, margin = self._horizon_s, self.margin_m
         still: dict[int, bool] = {}  # of the vehicles near another only
         pairs = []
-        for a in range(len(centres)):
+        for a in range(len(near)):
             if a < n_c and w.combines[a].gone:
                 continue
-            for b in range(max(a + 1, n_c), len(centres)):
-                far = reach[a] + reach[b] + (speeds[a] + speeds[b]) * horizon + self.margin_m
-                if math.dist(centres[a], centres[b]) >= far:
+            xa, ya, va, ra = near[a]
+            for b in range(max(a + 1, n_c), len(near)):
+                xb, yb, vb, rb = near[b]
+                if math.hypot(xa - xb, ya - yb) >= ra + rb + (va + vb) * horizon + margin:
                     continue
                 for k in (a, b):
                     if k not in still:
