@@ -138,13 +138,15 @@ class CartRoutes:
         self._disk = xx * xx + yy * yy <= r * r
         self._blocked = ndimage.binary_dilation(self._coarse(crop.blocked), self._disk)
 
-    def _coarse(self, fine: np.ndarray) -> np.ndarray:
-        """Any-of-block reduction of a fine (ny, nx) bool grid."""
+    def _coarse(self, fine: np.ndarray, window=None) -> np.ndarray:
+        """Any-of-block reduction of a fine (ny, nx) bool grid; only the coarse cells
+        ``window`` = (i0, i1, j0, j1) if given."""
         f = self.factor
-        ny, nx = fine.shape
-        pad = np.zeros((self.ny * f, self.nx * f), bool)
-        pad[:ny, :nx] = fine
-        return pad.reshape(self.ny, f, self.nx, f).any(axis=(1, 3))
+        i0, i1, j0, j1 = window or (0, self.ny, 0, self.nx)
+        block = fine[i0 * f : i1 * f, j0 * f : j1 * f]
+        pad = np.zeros(((i1 - i0) * f, (j1 - j0) * f), bool)
+        pad[: block.shape[0], : block.shape[1]] = block
+        return pad.reshape(i1 - i0, f, j1 - j0, f).any(axis=(1, 3))
 
     def free(self, combines, carts=(), window=None) -> np.ndarray:
         """Bool grid of where the cart's centre may go now, keeping ``combine_keepout_m``
@@ -153,7 +155,7 @@ class CartRoutes:
         i0, i1, j0, j1 = window or (0, self.ny, 0, self.nx)
         r = self._disk.shape[0] // 2
         a0, a1, b0, b1 = max(0, i0 - r), min(self.ny, i1 + r), max(0, j0 - r), min(self.nx, j1 + r)
-        busy = self._coarse(self.crop.standing())[a0:a1, b0:b1]
+        busy = self._coarse(self.crop.standing(), (a0, a1, b0, b1))
         keep = [(xy, self.config.combine_keepout_m) for xy in combines]
         keep += [(xy, self.config.cart_keepout_m) for xy in carts]
         for xy, radius in keep:
@@ -212,11 +214,12 @@ class CartRoutes:
         if not free.any():
             return None
         ny, nx = free.shape
-        _, (ni, nj) = ndimage.distance_transform_edt(~free, return_indices=True)
         si, sj = start[0] - i0, start[1] - j0
         gi, gj = goal[0] - i0, goal[1] - j0
-        si, sj = ni[si, sj], nj[si, sj]
-        gi, gj = ni[gi, gj], nj[gi, gj]
+        if not (free[si, sj] and free[gi, gj]):  # (a free cell is its own nearest)
+            _, (ni, nj) = ndimage.distance_transform_edt(~free, return_indices=True)
+            si, sj = ni[si, sj], nj[si, sj]
+            gi, gj = ni[gi, gj], nj[gi, gj]
         labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))  # 8-connected
         if labels[si, sj] != labels[gi, gj]:
             return None  # apart: no path (found without building the graph)
