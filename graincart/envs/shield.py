@@ -99,9 +99,11 @@ class CollisionShield:
         ]
         """Per rectangle (combines', then rigs'), its centre's distance from its frame's
         origin plus its half diagonal [m]."""
-        self._reach_combine = max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_combine)
+        # plain floats (numpy scalars are slow in the per-step arithmetic; the same values)
+        reach = [float(np.hypot(*(abs(b[:2]) + b[2:]))) for b in self._boxes_combine]
+        self._reach_combine = max(reach)
         self._reach_rig = v.cart.hitch_length + v.hitch_offset
-        self._reach_rig += max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_rig)
+        self._reach_rig += max(float(np.hypot(*(abs(b[:2]) + b[2:]))) for b in self._boxes_rig)
         self._speed_combine = v.combine.max_speed
         self.overrides = 0
         """Commands the shield has overridden so far (a cart braked or a combine held)."""
