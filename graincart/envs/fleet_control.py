@@ -812,6 +812,15 @@ class FleetController:
             if not probes.any():
                 return np.zeros(0)  # every window holds a blocked sample
         heading = np.interp(times, t, th)
+        if n - width < 4:  # a few windows (a check at one track time): each on its own
+            clear = self._slot_free(i, times, heading)
+            starts = []
+            for q in range(n - width + 1):
+                run, h = heading[q : q + width], heading[q + nb]
+                swing = max(run.max() - h, h - run.min())  # max |h_i - h_k| in the window
+                if clear[q : q + width].all() and swing < self.config.turn_rad:
+                    starts.append(times[q + nb])
+            return np.array(starts, float)
         h = heading[nb : n - ns + 1]
         top, low = _running(np.maximum, heading, width), _running(np.minimum, heading, width)
         # windows k - nb .. k + ns - 1 that need the slot checked: the straight ones (the
