@@ -5,11 +5,13 @@ Each fleet is built on the embedded default field (its harvest plan and crop gri
 timed), then the world and the baseline controller run ``--sim-s`` simulated seconds from
 the start of the harvest. ``--json`` prints one object a line per fleet with ``combines``,
 ``carts``, ``sim_s_per_wall_s`` and the share of the time in the world's physics and in the
-controller; ``--profile`` prints where the time goes (cProfile, own time) for one fleet.
+controller; ``--repeat N`` keeps each fleet's fastest of N runs (other jobs on a shared
+machine only ever slow a run down); ``--profile`` prints where the time goes (cProfile, own
+time) for one fleet.
 
 Usage::
 
-    .venv/bin/python benchmarks/field_speed.py [--sim-s 600] [--json]
+    .venv/bin/python benchmarks/field_speed.py [--sim-s 600] [--repeat 1] [--json]
     .venv/bin/python benchmarks/field_speed.py --profile 2x2
 """
 
@@ -71,10 +73,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sim-s", type=float, default=600.0, help="simulated seconds per fleet")
     parser.add_argument("--json", action="store_true", help="one JSON object a line per fleet")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="each fleet's fastest of this many runs"
+    )
     parser.add_argument("--profile", metavar="NxM", help="print a cProfile of this fleet and exit")
     args = parser.parse_args(argv)
     if not args.sim_s > 0:
         parser.error(f"--sim-s must be positive, got {args.sim_s}")
+    if args.repeat < 1:
+        parser.error(f"--repeat must be >= 1, got {args.repeat}")
     if args.profile:
         try:
             n, m = (int(x) for x in args.profile.lower().split("x"))
@@ -82,7 +89,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
             parser.error(f"--profile takes NxM (e.g. 2x2), got {args.profile!r}")
         print(profile(n, m, args.sim_s))
         return []
-    rows = [measure(n, m, args.sim_s) for n, m in FLEETS]
+    rows = [
+        max(
+            (measure(n, m, args.sim_s) for _ in range(args.repeat)),
+            key=lambda row: row["sim_s_per_wall_s"],
+        )
+        for n, m in FLEETS
+    ]
     if args.json:
         for row in rows:
             print(json.dumps(row))
