@@ -55,7 +55,6 @@ class CropGrid:
         self.field_area_m2 = float(self._inside.sum()) * self.cell_area_m2
         self.total_kg = float(self._cell_kg.sum())
         self.blocked = np.zeros(inside.shape, bool) if blocked is None else np.asarray(blocked)
-        self._origin = np.array([[self.x0], [self.y0]])
         self._bars: dict[tuple[float, float], list[float]] = {}
         self.reset()
 
