@@ -52,9 +52,14 @@ def _corner_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
 def rectangle_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
     """(N, K) signed gaps [m] between rectangles a and b (see :func:`_corner_gaps`): the gap
     of two convex polygons is attained at a corner of one of them; negative: overlap."""
-    return np.minimum(
-        _corner_gaps(pose_a, box_a, pose_b, box_b), _corner_gaps(pose_b, box_b, pose_a, box_a)
+    n = len(box_a)  # both ways in one call
+    both = _corner_gaps(
+        np.concatenate([pose_a, pose_b]),
+        np.concatenate([box_a, box_b]),
+        np.concatenate([pose_b, pose_a]),
+        np.concatenate([box_b, box_a]),
     )
+    return np.minimum(both[:n], both[n:])
 
 
 class CollisionShield:
