@@ -125,7 +125,7 @@ class CollisionShield:
         c = self.world.combines[i]
         rate = scale if c.state != "done" and not c.held else 0.0
         taus = np.minimum(c.tau + self.times * rate, c.track.t_end)
-        poses = np.array([c.pose, *(c.track.pose(float(t)) for t in taus)])
+        poses = np.array([c.pose, *(c.track.pose(t) for t in taus.tolist())])
         return np.stack([poses, poses])
 
     def _rig_poses(self, j: int, command) -> np.ndarray:
@@ -142,9 +142,8 @@ class CollisionShield:
         d, length, h = w.vehicles.hitch_offset, w.vehicles.cart.hitch_length, self.step_s
         dv = tr.max_accel * h
         car = w.vehicles.tractor_model == "car"
-        out = np.empty((2, len(self.times) + 1, 3))
-        out[0, 0], out[1, 0] = unit.tr[:3], unit.ka[:3]
-        for k in range(1, len(self.times) + 1):
+        tractor, cart = [unit.tr[:3]], [unit.ka[:3]]
+        for _ in self.times:
             v += min(max(v_cmd - v, -dv), dv)
             omega = v * math.tan(turn) / tr.wheelbase if car else turn
             c, s = math.cos(th), math.sin(th)
@@ -153,8 +152,9 @@ class CollisionShield:
             x, y, th = x + h * v * c, y + h * v * s, th + h * omega
             cart_x = x - d * math.cos(th) - length * math.cos(psi)
             cart_y = y - d * math.sin(th) - length * math.sin(psi)
-            out[0, k], out[1, k] = (x, y, th), (cart_x, cart_y, psi)
-        return out
+            tractor.append((x, y, th))
+            cart.append((cart_x, cart_y, psi))
+        return np.array([tractor, cart])
 
     def _candidates(self, commands, scales) -> list[tuple[int, int]]:
         """Vehicle pairs that could come within the margin over the horizon."""
