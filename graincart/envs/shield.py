@@ -248,10 +248,10 @@ class CollisionShield:
         bounding boxes of each two frames' paths stay apart by more than the margin plus
         the reach of their rectangles' bounding circles from the frame origins."""
         n_c = len(self.world.combines)
-        boxes = {}
-        for k in {k for pair in pairs for k in pair}:
-            xy = poses[k][:, :, :2]  # (2 frames, K + 1, 2)
-            boxes[k] = (xy.min(axis=1).tolist(), xy.max(axis=1).tolist())
+        ks = list({k for pair in pairs for k in pair})
+        xy = np.stack([poses[k] for k in ks])[..., :2]  # (vehicles, 2 frames, K + 1, 2)
+        lows, highs = xy.min(axis=2).tolist(), xy.max(axis=2).tolist()
+        boxes = {k: (lo, hi) for k, lo, hi in zip(ks, lows, highs, strict=True)}
         for a, b in pairs:
             (lo_a, hi_a), (lo_b, hi_b) = boxes[a], boxes[b]
             reach_a = self._circles[0 if a < n_c else 1]
