@@ -52,9 +52,14 @@ def _corner_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
 def rectangle_gaps(pose_a, box_a, pose_b, box_b) -> np.ndarray:
     """(N, K) signed gaps [m] between rectangles a and b (see :func:`_corner_gaps`): the gap
     of two convex polygons is attained at a corner of one of them; negative: overlap."""
-    return np.minimum(
-        _corner_gaps(pose_a, box_a, pose_b, box_b), _corner_gaps(pose_b, box_b, pose_a, box_a)
+    n = len(box_a)  # both ways in one call
+    both = _corner_gaps(
+        np.concatenate([pose_a, pose_b]),
+        np.concatenate([box_a, box_b]),
+        np.concatenate([pose_b, pose_a]),
+        np.concatenate([box_b, box_a]),
     )
+    return np.minimum(both[:n], both[n:])
 
 
 class CollisionShield:
@@ -87,6 +92,7 @@ class CollisionShield:
         with nothing."""
         self._released_until: dict[int, float] = {}
         self.times = np.arange(step_s, horizon_s + 1e-9, step_s)
+        self._horizon_s = float(self.times[-1])
         combine = v.combine.outline()
         self._boxes_combine = np.array([axis_box(combine["body"]), axis_box(combine["header"])])
         self._boxes_rig = np.array(
@@ -98,9 +104,11 @@ class CollisionShield:
         ]
         """Per rectangle (combines', then rigs'), its centre's distance from its frame's
         origin plus its half diagonal [m]."""
-        self._reach_combine = max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_combine)
+        # plain floats (numpy scalars are slow in the per-step arithmetic; the same values)
+        reach = [float(np.hypot(*(abs(b[:2]) + b[2:]))) for b in self._boxes_combine]
+        self._reach_combine = max(reach)
         self._reach_rig = v.cart.hitch_length + v.hitch_offset
-        self._reach_rig += max(np.hypot(*(abs(b[:2]) + b[2:])) for b in self._boxes_rig)
+        self._reach_rig += max(float(np.hypot(*(abs(b[:2]) + b[2:]))) for b in self._boxes_rig)
         self._speed_combine = v.combine.max_speed
         self.overrides = 0
         """Commands the shield has overridden so far (a cart braked or a combine held)."""
@@ -117,7 +125,7 @@ class CollisionShield:
         c = self.world.combines[i]
         rate = scale if c.state != "done" and not c.held else 0.0
         taus = np.minimum(c.tau + self.times * rate, c.track.t_end)
-        poses = np.array([c.pose, *(c.track.pose(float(t)) for t in taus)])
+        poses = np.array([c.pose, *(c.track.pose(t) for t in taus.tolist())])
         return np.stack([poses, poses])
 
     def _rig_poses(self, j: int, command) -> np.ndarray:
@@ -134,9 +142,8 @@ class CollisionShield:
         d, length, h = w.vehicles.hitch_offset, w.vehicles.cart.hitch_length, self.step_s
         dv = tr.max_accel * h
         car = w.vehicles.tractor_model == "car"
-        out = np.empty((2, len(self.times) + 1, 3))
-        out[0, 0], out[1, 0] = unit.tr[:3], unit.ka[:3]
-        for k in range(1, len(self.times) + 1):
+        tractor, cart = [unit.tr[:3]], [unit.ka[:3]]
+        for _ in self.times:
             v += min(max(v_cmd - v, -dv), dv)
             omega = v * math.tan(turn) / tr.wheelbase if car else turn
             c, s = math.cos(th), math.sin(th)
@@ -145,27 +152,30 @@ class CollisionShield:
             x, y, th = x + h * v * c, y + h * v * s, th + h * omega
             cart_x = x - d * math.cos(th) - length * math.cos(psi)
             cart_y = y - d * math.sin(th) - length * math.sin(psi)
-            out[0, k], out[1, k] = (x, y, th), (cart_x, cart_y, psi)
-        return out
+            tractor.append((x, y, th))
+            cart.append((cart_x, cart_y, psi))
+        return np.array([tractor, cart])
 
     def _candidates(self, commands, scales) -> list[tuple[int, int]]:
         """Vehicle pairs that could come within the margin over the horizon."""
         w = self.world
         n_c = len(w.combines)
-        centres = [c.pose[:2] for c in w.combines] + [u.tr[:2] for u in w.carts]
-        speeds = [math.hypot(*c.vel[:2]) + 0.5 for c in w.combines]
+        # (x, y, speed, reach) of each vehicle
+        reach_c, reach_r = self._reach_combine, self._reach_rig
+        near = [(*c.pose[:2], math.hypot(*c.vel[:2]) + 0.5, reach_c) for c in w.combines]
         for cmd, u in zip(commands, w.carts, strict=True):
-            speeds.append(max(abs(cmd[0]), math.hypot(*u.tr[3:5])))
-        reach = [self._reach_combine] * n_c + [self._reach_rig] * len(w.carts)
-        horizon = float(self.times[-1])
+            tr = u.tr
+            near.append((tr[0], tr[1], max(abs(cmd[0]), math.hypot(tr[3], tr[4])), reach_r))
+        horizon, margin = self._horizon_s, self.margin_m
         still: dict[int, bool] = {}  # of the vehicles near another only
         pairs = []
-        for a in range(len(centres)):
+        for a in range(len(near)):
             if a < n_c and w.combines[a].gone:
                 continue
-            for b in range(max(a + 1, n_c), len(centres)):
-                far = reach[a] + reach[b] + (speeds[a] + speeds[b]) * horizon + self.margin_m
-                if math.dist(centres[a], centres[b]) >= far:
+            xa, ya, va, ra = near[a]
+            for b in range(max(a + 1, n_c), len(near)):
+                xb, yb, vb, rb = near[b]
+                if math.hypot(xa - xb, ya - yb) >= ra + rb + (va + vb) * horizon + margin:
                     continue
                 for k in (a, b):
                     if k not in still:
@@ -238,10 +248,10 @@ class CollisionShield:
         bounding boxes of each two frames' paths stay apart by more than the margin plus
         the reach of their rectangles' bounding circles from the frame origins."""
         n_c = len(self.world.combines)
-        boxes = {}
-        for k in {k for pair in pairs for k in pair}:
-            xy = poses[k][:, :, :2]  # (2 frames, K + 1, 2)
-            boxes[k] = (xy.min(axis=1).tolist(), xy.max(axis=1).tolist())
+        ks = list({k for pair in pairs for k in pair})
+        xy = np.stack([poses[k] for k in ks])[..., :2]  # (vehicles, 2 frames, K + 1, 2)
+        lows, highs = xy.min(axis=2).tolist(), xy.max(axis=2).tolist()
+        boxes = {k: (lo, hi) for k, lo, hi in zip(ks, lows, highs, strict=True)}
         for a, b in pairs:
             (lo_a, hi_a), (lo_b, hi_b) = boxes[a], boxes[b]
             reach_a = self._circles[0 if a < n_c else 1]
