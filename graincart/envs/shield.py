@@ -297,7 +297,10 @@ class CollisionShield:
         n_c = len(self.world.combines)
         self._formation = {(i, n_c + j) for j, i in formation}
         pairs = self._candidates(commands, scales)
-        if not pairs:
+        if not pairs:  # nothing near: no vehicle held, braked or escaping any more
+            self._held_since.clear()
+            self._braked_since.clear()
+            self._escaping.clear()
             return commands, scales
         poses = {k: self._poses(k, commands, scales) for k in {k for p in pairs for k in p}}
         stopped: set[int] = set()
