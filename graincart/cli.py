@@ -555,6 +555,12 @@ def _add_dispatch_parsers(sub, formatter) -> None:
     )
     rank.add_argument("--policy", action="append", required=True, metavar="[NAME=]KIND[:DIR]")
     rank.add_argument("--fleet", metavar="NxM", help="fleet of the baselines (default 2x2)")
+    rank.add_argument(
+        "--field",
+        metavar="FILE|default",
+        help="field boundary (.zip shapefile, GML, GeoJSON) or 'default' (the embedded "
+        "default field); default: the 200 x 110 m rectangle",
+    )
     rank.add_argument("--seeds", default="1000-1009", help="'A-B' or 'A,B' (default %(default)s)")
     rank.add_argument("--workers", type=int, default=2, help="Ray CPUs (default: 2)")
     rank.add_argument("--out", default="logistics", metavar="DIR", help="default %(default)s")
@@ -598,6 +604,7 @@ def cmd_rank_dispatch(args) -> int:
         _parse_seeds(args.seeds),
         args.out,
         fleet=args.fleet,
+        field=args.field,
         engine=args.engine,
         workers=args.workers,
         address=args.address,

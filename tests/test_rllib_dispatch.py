@@ -5,6 +5,8 @@ the trained policy, the SB3 view, and clear errors."""
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,6 +146,8 @@ def test_rllib_ppo_trains_on_a_local_ray_and_its_policy_is_legal_and_determinist
         (["--policy", "ppo:models/ppo"], "expected heuristic, optimising, rllib-ppo:DIR"),
         (["--policy", "rllib-ppo:nowhere"], "nowhere is not a train-dispatch run folder"),
         (["--policy", "heuristic", "--fleet", "2-1"], "--fleet '2-1': expected NxM"),
+        (["--policy", "heuristic", "--field", "nowhere.zip"], "nowhere.zip: file not found"),
+        (["--policy", "heuristic", "--field", "pyproject.toml"], "unknown boundary format"),
     ],
 )
 def test_rank_dispatch_rejects_bad_input_in_one_line(tmp_path, capsys, argv, message):
@@ -180,3 +184,68 @@ def test_the_board_pairs_seeds_and_ranks_by_combine_idle(tmp_path):
     assert learned[3] == "1/2" and learned[4].startswith("180 [")
     assert learned[6].startswith("-20 [-60, 20]")  # paired: -60 and +20 s
     assert "graincart rank-dispatch ..." in text
+
+
+SHARED = Path(
+    os.environ.get(
+        "GRAINCART_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    )
+)
+
+
+def test_an_episode_on_a_boundary_field_records_the_field(tmp_path):
+    """A short episode on the Fields2Cover parcel (17 ha): its file is named by the field,
+    its record keeps it, and the field is the boundary's, not the rectangle."""
+    from graincart.bench.dispatch_board import episode_path, play
+
+    gml = SHARED / "fields/fields2cover_NL_test1.xml"
+    if not gml.is_file():
+        pytest.skip(f"../shared/data not found: {gml}")
+    scenario = DispatchScenario(combines=1, carts=1, max_field_s=30.0, field=str(gml))
+    path = episode_path(tmp_path, "heuristic", scenario, 1000)
+    assert path.name == "heuristic__fields2cover_NL_test1__1x1__seed1000.json"
+    path.parent.mkdir()
+    play(("heuristic", "heuristic", None, scenario.to_dict(), 1000, str(path)))
+    record = json.loads(path.read_text())
+    assert DispatchScenario(**record["scenario"]) == scenario
+    m = record["metrics"]
+    assert m["field_time_s"] == pytest.approx(30.0, abs=0.3)  # truncated at max_field_s
+    # the 17 ha parcel's no-wait field time, far beyond the 2.2 ha rectangle's 690 s
+    assert m["lower_bound_field_time_s"] > 3000.0
+    whole = DispatchScenario(combines=1, carts=1, max_field_s=None, field=str(gml)).fleet(1000)
+    limit = 3.0 * whole.setup.lower_bound_s + 1800.0  # graincart harvest's limit
+    assert whole.max_cycles == round(limit / scenario.control_dt)
+
+
+def test_boards_on_different_fields_do_not_mix(tmp_path):
+    """The same entry, fleet and seed on the rectangle and the default field: two episode
+    files, one section per field, each paired only with its own field's heuristic."""
+    from graincart.bench.dispatch_board import episode_path, render_board
+
+    idle = {"": {"heuristic": 100.0, "optimising": 40.0}, "default": {"heuristic": 500.0}}
+    idle["default"]["optimising"] = 700.0
+    (tmp_path / "episodes").mkdir()
+    paths = set()
+    for field, entries in idle.items():
+        scenario = DispatchScenario(combines=2, carts=1, field=field)
+        for name, value in entries.items():
+            metrics = {
+                "finished": True,
+                "field_time_s": 900.0 + value,
+                "lower_bound_field_time_s": 880.0,
+                "combine_idle_s": value,
+                "delivered_kg": 1.0,
+                "collisions": 0,
+                "crop_run_over_m2": 0.0,
+            }
+            record = {"entry": name, "seed": 1000, "scenario": scenario.to_dict()}
+            path = episode_path(tmp_path, name, scenario, 1000)
+            path.write_text(json.dumps({**record, "metrics": metrics}))
+            paths.add(path)
+    assert len(paths) == 4
+    text = render_board(tmp_path).read_text()
+    sections = text.split("\n## ")[1:]
+    assert [s.splitlines()[0] for s in sections] == ["200 x 110 m", "default field (embedded)"]
+    for section, delta in zip(sections, ("-60", "200"), strict=True):
+        row = next(r for r in section.splitlines() if r.startswith("| `optimising`"))
+        assert row.split("|")[6].strip().startswith(f"{delta} [")

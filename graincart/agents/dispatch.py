@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -34,8 +35,9 @@ from gymnasium import spaces
 
 from graincart.envs.field_view import AGENT, GrainCartFieldEnv
 from graincart.envs.fleet_control import DISPATCHERS, FleetController
+from graincart.envs.fleet_setup import TIME_LIMIT_EXTRA_S, TIME_LIMIT_FACTOR
 from graincart.envs.fleet_v0 import FleetParallelEnv
-from graincart.field.boundaries import Field
+from graincart.field.boundaries import Field, default_field, load_field
 from graincart.field.yieldmap import procedural_yield
 
 TRAIN_SEEDS = range(0, 1000)
@@ -56,10 +58,14 @@ class DispatchError(ValueError):
 
 @dataclass(frozen=True)
 class DispatchScenario:
-    """A small fleet world for dispatch learning (units in the names).
+    """A fleet world for dispatch learning and ranking (units in the names).
 
-    The field is a ``width_m`` x ``height_m`` rectangle; a seed draws its procedural yield
-    map (mean ``mean_t_ha`` t/ha). An episode is truncated at ``max_field_s`` of field time.
+    ``field`` is ``""`` (a ``width_m`` x ``height_m`` rectangle), ``"default"`` (the
+    embedded default field) or a boundary file (what ``graincart harvest --field`` reads);
+    a seed draws its procedural yield map (mean ``mean_t_ha`` t/ha). An episode is
+    truncated at ``max_field_s`` of field time; None: at ``graincart harvest``'s limit
+    (``TIME_LIMIT_FACTOR`` x the no-wait field time + ``TIME_LIMIT_EXTRA_S``), for whole
+    boundary fields.
     """
 
     width_m: float = 200.0
@@ -70,33 +76,58 @@ class DispatchScenario:
     mean_t_ha: float = 10.0
     control_dt: float = 0.2
     decision_s: float = 10.0
-    max_field_s: float = 2500.0
+    max_field_s: float | None = 2500.0
+    field: str = ""
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.type == "str":
+                if not isinstance(value, str):
+                    raise DispatchError(f"{f.name} must be a string, got {value!r}")
+                continue
+            if value is None and f.type == "float | None":
+                continue
             kind = int if f.type == "int" else (int, float)
             if isinstance(value, bool) or not isinstance(value, kind) or not value > 0:
                 raise DispatchError(f"{f.name} must be positive, got {value!r}")
 
     @property
+    def field_label(self) -> str:
+        """The field's name: ``200 x 110 m``, ``default field (embedded)`` or the file's."""
+        if not self.field:
+            return f"{self.width_m:g} x {self.height_m:g} m"
+        return "default field (embedded)" if self.field == "default" else Path(self.field).name
+
+    @property
+    def field_tag(self) -> str:
+        """The field in episode file names: ``""`` for the rectangle, else ``default`` or
+        the file's stem."""
+        return "" if not self.field else Path(self.field).stem
+
+    @property
     def label(self) -> str:
-        return (
-            f"{self.width_m:g} x {self.height_m:g} m, {self.mean_t_ha:g} t/ha, "
-            f"{self.combines}x{self.carts}"
-        )
+        return f"{self.field_label}, {self.mean_t_ha:g} t/ha, {self.combines}x{self.carts}"
 
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def field(self) -> Field:
+    def make_field(self) -> Field:
+        """The field (see the class docstring); a bad boundary file raises ``FieldError``
+        naming it."""
+        if self.field == "default":
+            return default_field()
+        if self.field:
+            return load_field(self.field)
         box = shapely.box(0.0, 0.0, self.width_m, self.height_m)
         return Field(box, source=f"box {self.width_m:g} x {self.height_m:g} m")
 
-    def env_kwargs(self, seed: int) -> dict:
+    def env_kwargs(self, seed: int, field_: Field | None = None) -> dict:
         """Keywords of the dispatch-level fleet env (or its one-cart view) of field seed
-        ``seed``."""
-        field_ = self.field()
+        ``seed`` (``field_``: this scenario's field, if already read)."""
+        field_ = field_ or self.make_field()
+        # max_field_s None: fleet() sets the limit from the field's lower bound
+        limit = 1 if self.max_field_s is None else max(1, round(self.max_field_s / self.control_dt))
         return {
             "field": field_,
             "combines": self.combines,
@@ -105,12 +136,16 @@ class DispatchScenario:
             "action_level": "dispatch",
             "yield_map": procedural_yield(field_, mean_t_ha=self.mean_t_ha, seed=seed),
             "control_dt": self.control_dt,
-            "max_cycles": max(1, round(self.max_field_s / self.control_dt)),
+            "max_cycles": limit,
         }
 
-    def fleet(self, seed: int) -> FleetParallelEnv:
+    def fleet(self, seed: int, field_: Field | None = None) -> FleetParallelEnv:
         """The dispatch-level fleet env of field seed ``seed`` (not yet reset)."""
-        return FleetParallelEnv(**self.env_kwargs(seed))
+        env = FleetParallelEnv(**self.env_kwargs(seed, field_))
+        if self.max_field_s is None:
+            limit = TIME_LIMIT_FACTOR * env.setup.lower_bound_s + TIME_LIMIT_EXTRA_S
+            env.max_cycles = max(1, round(limit / self.control_dt))
+        return env
 
 
 ALGOS = ("rllib-ppo", "sb3-ppo")
@@ -376,6 +411,8 @@ class FieldDecisions(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, scenario: DispatchScenario, dispatcher: str = "heuristic"):
+        if scenario.max_field_s is None:
+            raise DispatchError("FieldDecisions needs a scenario with max_field_s set")
         self.scenario, self.dispatcher = scenario, dispatcher
         probe = self._view(0)
         size = probe.observation_space.shape[0] + 2 * scenario.combines

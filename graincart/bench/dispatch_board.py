@@ -60,17 +60,25 @@ def parse_entry(text: str) -> tuple[str, str, str | None]:
     )
 
 
-def scenario_of(kind: str, run: str | None, fleet: str | None) -> DispatchScenario:
+def scenario_of(
+    kind: str, run: str | None, fleet: str | None, field: str | None = None
+) -> DispatchScenario:
     """The scenario an entry is evaluated on: the run's own (learned), or the default one
-    with ``fleet`` (``NxM``) combines and carts; a learned run with another fleet raises."""
+    with ``fleet`` (``NxM``) combines and carts on ``field`` (a boundary file or
+    ``"default"``, harvested whole: truncated at ``graincart harvest``'s limit; None: the
+    rectangle); a learned run with another fleet or field raises."""
     if run is not None:
         trained = DispatchScenario(**json.loads((Path(run) / "run.json").read_text())["scenario"])
         if fleet is not None and fleet != f"{trained.combines}x{trained.carts}":
             raise DispatchError(
                 f"{run} was trained on fleet {trained.combines}x{trained.carts}, not {fleet}"
             )
+        if field is not None and field != trained.field:
+            raise DispatchError(f"{run} was trained on {trained.field_label}, not --field {field}")
         return trained
-    return with_fleet(DispatchScenario(), fleet or "2x2")
+    if field is None:
+        return with_fleet(DispatchScenario(), fleet or "2x2")
+    return with_fleet(DispatchScenario(field=field, max_field_s=None), fleet or "2x2")
 
 
 def with_fleet(scenario: DispatchScenario, fleet: str) -> DispatchScenario:
@@ -82,7 +90,11 @@ def with_fleet(scenario: DispatchScenario, fleet: str) -> DispatchScenario:
 
 
 def episode_path(out: Path, name: str, scenario: DispatchScenario, seed: int) -> Path:
-    return out / "episodes" / f"{name}__{scenario.combines}x{scenario.carts}__seed{seed}.json"
+    """``OUT/episodes/<entry>__[<field>__]<N>x<M>__seed<S>.json`` (no field part on the
+    rectangle)."""
+    field = f"{scenario.field_tag}__" if scenario.field_tag else ""
+    fleet = f"{scenario.combines}x{scenario.carts}"
+    return out / "episodes" / f"{name}__{field}{fleet}__seed{seed}.json"
 
 
 def play(item: tuple) -> str:
@@ -123,19 +135,24 @@ def evaluate(
     out,
     *,
     fleet: str | None = None,
+    field: str | None = None,
     engine: str = "local",
     workers: int = 2,
     address: str | None = None,
     progress: bool = True,
 ) -> list[tuple[tuple, str]]:
-    """Play every missing (entry, seed) episode; returns the failed items with the reason."""
+    """Play every missing (entry, seed) episode on ``field`` (a boundary file or
+    ``"default"``; None: the rectangle); returns the failed items with the reason. A bad
+    ``field`` raises before any episode."""
     from tqdm import tqdm
 
     seeds, out = check_eval_seeds(seeds), Path(out)
+    if field is not None:
+        DispatchScenario(field=field).make_field()  # a bad file: one error, up front
     items = []
     for text in entries:
         name, kind, run = parse_entry(text)
-        scenario = scenario_of(kind, run, fleet)
+        scenario = scenario_of(kind, run, fleet, field)
         for seed in seeds:
             path = episode_path(out, name, scenario, seed)
             if not path.exists():
@@ -201,56 +218,65 @@ def render_board(out, command: str = "") -> Path:
         "Each cell: mean over evaluation seeds [95 % percentile-bootstrap CI, 2000 resamples]; "
         "IQM: interquartile mean over seeds. Δ idle: paired difference to `heuristic` on the "
         "same seeds (negative = less idle). Finished: episodes that harvested the field with "
-        "the tanks empty before `max_field_s` (a truncated episode counts its field time as "
-        "`max_field_s`). Team return: the learned policies' reward summed over the episode, "
+        "the tanks empty before truncation (the rectangle at `max_field_s` = 2500 s, a boundary "
+        "field at 3 x its lower bound + 1800 s, as `graincart harvest`; a truncated episode "
+        "counts its field time as the truncation time). Lower bound: the field time if no "
+        "combine ever waited. Team return: the learned policies' reward summed over the episode, "
         f"{REWARD_WEIGHTS['idle_min']:g} x idle [min] {REWARD_WEIGHTS['collision']:+g} x "
         f"collisions {REWARD_WEIGHTS['crop_run_over_m2']:+g} x crop run over [m²]. A seed "
         "draws the field's procedural yield map; training used seeds 0-999.",
         "",
     ]
-    by_fleet: dict[str, list[dict]] = {}
+    by_field: dict[str, dict[str, list[dict]]] = {}
     for e in episodes:
         s = DispatchScenario(**e["scenario"])
-        by_fleet.setdefault(s.label, []).append(e)
-    for label in sorted(by_fleet):
-        rows = by_fleet[label]
-        lines += [f"## {label}", ""]
-        lines += [
-            "| Entry | Seeds | Finished | Combine idle [s] ↓ | IQM idle [s] | Δ idle vs heuristic "
-            "[s] | Field time [s] ↓ | Lower bound [s] | Delivered [kg] ↑ | Collisions ↓ | "
-            "Crop run over [m²] ↓ | Team return ↑ |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
-        ]
-        entries: dict[str, dict[int, dict]] = {}
-        for e in rows:
-            entries.setdefault(e["entry"], {})[e["seed"]] = e["metrics"]
-        base = entries.get("heuristic", {})
-        order = sorted(
-            entries, key=lambda n: np.mean([m["combine_idle_s"] for m in entries[n].values()])
-        )
-        for name in order:
-            runs = entries[name]
-            seeds = sorted(runs)
-            m = [runs[s] for s in seeds]
-            idle = [x["combine_idle_s"] for x in m]
-            paired = [s for s in seeds if s in base]
-            delta = "—"
-            if name != "heuristic" and paired:
-                delta = _ci([runs[s]["combine_idle_s"] - base[s]["combine_idle_s"] for s in paired])
-            lines.append(
-                f"| `{name}` | {len(seeds)} | {sum(x['finished'] for x in m)}/{len(m)} | "
-                f"{_ci(idle)} | {iqm(idle):.0f} | {delta} | "
-                f"{_ci([x['field_time_s'] for x in m])} | "
-                f"{np.mean([x['lower_bound_field_time_s'] for x in m]):.0f} | "
-                f"{_ci([x['delivered_kg'] for x in m])} | "
-                f"{_ci([x['collisions'] for x in m], 1)} | "
-                f"{_ci([x['crop_run_over_m2'] for x in m])} | "
-                f"{_ci([team_return(x) for x in m])} |"
-            )
-        lines.append("")
+        by_field.setdefault(s.field_label, {}).setdefault(s.label, []).append(e)
+    for field_label in sorted(by_field):
+        lines += [f"## {field_label}", ""]
+        for label in sorted(by_field[field_label]):
+            lines += _fleet_table(label, by_field[field_label][label])
     if commands:
         lines += ["Commands:", "", "```bash", *commands, "```", ""]
     path = out / BOARD_FILE
     with atomic_path(path) as tmp:
         Path(tmp).write_text("\n".join(lines))
     return path
+
+
+def _fleet_table(label: str, rows: list[dict]) -> list[str]:
+    """The lines of one scenario's table (``label``) from its episodes ``rows``."""
+    lines = [f"### {label}", ""]
+    lines += [
+        "| Entry | Seeds | Finished | Combine idle [s] ↓ | IQM idle [s] | Δ idle vs heuristic "
+        "[s] | Field time [s] ↓ | Lower bound [s] | Delivered [kg] ↑ | Collisions ↓ | "
+        "Crop run over [m²] ↓ | Team return ↑ |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    entries: dict[str, dict[int, dict]] = {}
+    for e in rows:
+        entries.setdefault(e["entry"], {})[e["seed"]] = e["metrics"]
+    base = entries.get("heuristic", {})
+    order = sorted(
+        entries, key=lambda n: np.mean([m["combine_idle_s"] for m in entries[n].values()])
+    )
+    for name in order:
+        runs = entries[name]
+        seeds = sorted(runs)
+        m = [runs[s] for s in seeds]
+        idle = [x["combine_idle_s"] for x in m]
+        paired = [s for s in seeds if s in base]
+        delta = "—"
+        if name != "heuristic" and paired:
+            delta = _ci([runs[s]["combine_idle_s"] - base[s]["combine_idle_s"] for s in paired])
+        lines.append(
+            f"| `{name}` | {len(seeds)} | {sum(x['finished'] for x in m)}/{len(m)} | "
+            f"{_ci(idle)} | {iqm(idle):.0f} | {delta} | "
+            f"{_ci([x['field_time_s'] for x in m])} | "
+            f"{np.mean([x['lower_bound_field_time_s'] for x in m]):.0f} | "
+            f"{_ci([x['delivered_kg'] for x in m])} | "
+            f"{_ci([x['collisions'] for x in m], 1)} | "
+            f"{_ci([x['crop_run_over_m2'] for x in m])} | "
+            f"{_ci([team_return(x) for x in m])} |"
+        )
+    lines.append("")
+    return lines

@@ -17,16 +17,13 @@ import numpy as np
 
 from graincart.atomic import atomic_path
 from graincart.envs.fleet_control import FleetController
-from graincart.envs.fleet_setup import build_fleet
+from graincart.envs.fleet_setup import TIME_LIMIT_EXTRA_S, TIME_LIMIT_FACTOR, build_fleet
 from graincart.envs.world import CART_STATES, COMBINE_STATES, World
 from graincart.field.boundaries import Field
 from graincart.field.coverage import HarvestPlan
 from graincart.field.yieldmap import YieldMap
 from graincart.vehicles import VehicleSet
 
-TIME_LIMIT_FACTOR = 3.0
-"""A run stops at this many times the no-wait field time (plus ``TIME_LIMIT_EXTRA_S``)."""
-TIME_LIMIT_EXTRA_S = 1800.0
 RECORD_DT_S = 1.0
 """Path samples for the map, every this many simulated seconds."""
 VIDEO_DT_S = 6.0

@@ -31,6 +31,10 @@ TURN_SPEED_M_S = 1.5
 """Combine speed on headland turns [m/s]."""
 EDGE_MARGIN_M = 40.0
 """Ground round the field the carts may drive on (the field edge) [m]."""
+TIME_LIMIT_FACTOR = 3.0
+"""A whole-field run stops at this many times the no-wait field time (plus
+``TIME_LIMIT_EXTRA_S`` [s])."""
+TIME_LIMIT_EXTRA_S = 1800.0
 STAGING_OUT_M = 12.0
 """Carts stage this far outside the field edge, beside a truck [m]."""
 STAGING_GAP_M = 18.0
