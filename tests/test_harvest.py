@@ -159,3 +159,23 @@ def test_a_reversing_rig_steers_its_hitch_back_to_straight():
     backed = float(np.hypot(*(np.array(unit.tr[:2]) - start)))
     speed = controller.config.reverse_speed_m_s
     assert 0.7 * speed * 15.0 < backed < 1.05 * speed * 15.0
+
+
+def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
+    # Two combines, one cart: the farther combine's tank is nearly full, the nearer one's
+    # far from it. The cart must set off for the farther one (the nearer one is not due).
+    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
+    setup = build_fleet(field, combines=2, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(
+        world, "optimising", staging=setup.staging, opening_s=setup.opening_s
+    )
+    while world.time_s < 45.0:  # the intake rates are measured over 30 s
+        world.step_fleet(*controller.act())
+    cart = world.carts[0].tr[:2]
+    near, far = sorted((0, 1), key=lambda i: math.dist(cart, world.combines[i].pose[:2]))
+    cap = world.vehicles.combine.tank_capacity_kg
+    world.combines[far].tank_kg, world.combines[near].tank_kg = 0.97 * cap, 0.1 * cap
+    controller._update_calls()
+    controller._dispatch()
+    assert controller.plans[0].combine == far

@@ -8,10 +8,10 @@ carts through their unload cycle (``world.set_cart_state``):
 * **Calls and dispatch.** ``heuristic``: a combine calls at ``call_fill`` of its tank; the
   oldest call gets the nearest free cart (first called, first served, as the Farming
   Simulator unloaders). ``optimising``: a rolling horizon predicts each combine's
-  tank-full time from its recent intake and assigns free carts (and those about to be
-  free) to the combines by scipy's ``linear_sum_assignment`` on the predicted combine idle
-  (arrival minus full time, clipped at 0) plus a small travel term; a cart leaves when its
-  predicted travel time says it must.
+  tank-full time from its recent intake; the combines a cart must leave for now (predicted
+  travel plus a margin reaches the full time) get the free carts by scipy's
+  ``linear_sum_assignment``, each the nearest it can (with fewer carts than combines, the
+  most combines served), and the assigned cart leaves.
 * **Routes.** Shortest 8-connected paths (scipy's Dijkstra) on a grid of the world's
   :class:`~graincart.envs.crop.CropGrid` where no standing crop, hole or combine lies within
   the cart's half width plus ``clearance_m``; followed by pure pursuit.
@@ -645,9 +645,14 @@ class FleetController:
                 travel = self._travel_s(j, i)
                 due = c.state == "done" or c.held or self.waiting[i]  # stopped: rate 0
                 full_in = 0.0 if due else full_in
-                cost[a, b] = max(0.0, travel - full_in) + 1e-3 * travel
+                cost[a, b] = travel
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
-        rows, cols = linear_sum_assignment(np.minimum(cost, 1e9))
+        # Only the combines a cart must leave for now count, each served by the nearest free
+        # cart: with fewer carts than calls, the combines that call later must not take the
+        # carts (zero cost, they won the assignment and nobody left), nor pull them apart.
+        urgent = (leave <= 0.0).any(axis=0)
+        cost = np.where(urgent, 1e-3 * cost - 1e3, 0.0)
+        rows, cols = linear_sum_assignment(cost)
         for a, b in zip(rows, cols, strict=True):
             if leave[a, b] <= 0.0:
                 self._assign(free[a], calls[b])
