@@ -8,10 +8,11 @@ carts through their unload cycle (``world.set_cart_state``):
 * **Calls and dispatch.** ``heuristic``: a combine calls at ``call_fill`` of its tank; the
   oldest call gets the nearest free cart (first called, first served, as the Farming
   Simulator unloaders). ``optimising``: a rolling horizon predicts each combine's
-  tank-full time from its recent intake; the combines a cart must leave for now (predicted
-  travel plus a margin reaches the full time) get the free carts by scipy's
-  ``linear_sum_assignment``, each the nearest it can (with fewer carts than combines, the
-  most combines served), and the assigned cart leaves.
+  tank-full time from its recent intake and pairs the free carts with the calling combines
+  by scipy's ``linear_sum_assignment``: with a cart for every call, the pairing of least
+  total travel; with fewer, the combines a cart must leave for now come first, each the
+  nearest free cart. A paired cart leaves when its predicted travel plus a margin reaches
+  the combine's full time.
 * **Routes.** Shortest 8-connected paths (scipy's Dijkstra) on a grid of the world's
   :class:`~graincart.envs.crop.CropGrid` where no standing crop, hole or combine lies within
   the cart's half width plus ``clearance_m``; followed by pure pursuit.
@@ -647,11 +648,13 @@ class FleetController:
                 full_in = 0.0 if due else full_in
                 cost[a, b] = travel
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
-        # Only the combines a cart must leave for now count, each served by the nearest free
-        # cart: with fewer carts than calls, the combines that call later must not take the
-        # carts (zero cost, they won the assignment and nobody left), nor pull them apart.
-        urgent = (leave <= 0.0).any(axis=0)
-        cost = np.where(urgent, 1e-3 * cost - 1e3, 0.0)
+        if len(free) < len(calls):
+            # Fewer free carts than calls: the combines a cart must leave for now come first,
+            # each served by the nearest free cart (a combine calling later would win a cart
+            # at zero cost, nobody would leave for the one filling up).
+            urgent = (leave <= 0.0).any(axis=0)
+            cost = np.where(urgent, 1e-3 * cost - 1e3, 0.0)
+        # else a cart for every call: the pairing of least total travel, the due ones leave
         rows, cols = linear_sum_assignment(cost)
         for a, b in zip(rows, cols, strict=True):
             if leave[a, b] <= 0.0:
