@@ -290,6 +290,10 @@ class FleetController:
             )
             for c in world.combines
         ]
+        self._orders: list[int | None] = [None] * len(world.carts)
+        """The combine each cart was last sent to, until it gets there."""
+        self._failed: dict[tuple[int, int], float] = {}
+        """(cart, combine): when that cart last came back without reaching it [s]."""
         self.waiting = [False] * len(world.combines)
         """Combines stopped to wait for a cart where one can reach them."""
         self.stop_s = [0.0] * len(world.combines)
@@ -625,6 +629,7 @@ class FleetController:
         if self.dispatcher == "external":
             return
         free = [j for j in range(len(w.carts)) if self._free(j)]
+        self._note_failed_rendezvous()
         if not free or not self.calls:
             return
         if self.dispatcher == "heuristic":
@@ -635,7 +640,7 @@ class FleetController:
                 free.remove(j)
                 self._assign(j, i)
             return
-        cap = w.vehicles.combine.tank_capacity_kg
+        cap, cfg = w.vehicles.combine.tank_capacity_kg, self.config
         calls = list(self.calls)
         cost = np.zeros((len(free), len(calls)))
         leave = np.zeros_like(cost)
@@ -646,7 +651,8 @@ class FleetController:
                 travel = self._travel_s(j, i)
                 due = c.state == "done" or c.held or self.waiting[i]  # stopped: rate 0
                 full_in = 0.0 if due else full_in
-                cost[a, b] = travel
+                failed = w.time_s - self._failed.get((j, i), -math.inf) < cfg.rendezvous_timeout_s
+                cost[a, b] = travel + 1e5 * failed  # another cart, or another combine, first
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
         if len(free) < len(calls):
             # Fewer free carts than calls: the combines a cart must leave for now come first,
@@ -660,10 +666,25 @@ class FleetController:
             if leave[a, b] <= 0.0:
                 self._assign(free[a], calls[b])
 
+    def _note_failed_rendezvous(self) -> None:
+        """Note each cart free again without having reached the combine it was sent to (its
+        rendezvous timed out): for ``rendezvous_timeout_s`` the optimising dispatcher sends
+        another cart there, or this one to another combine, first."""
+        for j, unit in enumerate(self.world.carts):
+            order = self._orders[j]
+            if order is None:
+                continue
+            if unit.state == "unloading":
+                self._orders[j] = None
+            elif self._free(j):
+                self._failed[(j, order)] = self.world.time_s
+                self._orders[j] = None
+
     def _assign(self, j: int, i: int) -> None:
         plan = self.plans[j]
         plan.combine, plan.path, plan.goal = i, None, None
         self.calls.pop(i, None)
+        self._orders[j] = i
         self._set(j, "called")
 
     # ------------------------------------------------------------------ driving
