@@ -122,10 +122,10 @@ class DispatchScenario:
         box = shapely.box(0.0, 0.0, self.width_m, self.height_m)
         return Field(box, source=f"box {self.width_m:g} x {self.height_m:g} m")
 
-    def env_kwargs(self, seed: int, field_: Field | None = None) -> dict:
+    def env_kwargs(self, seed: int) -> dict:
         """Keywords of the dispatch-level fleet env (or its one-cart view) of field seed
-        ``seed`` (``field_``: this scenario's field, if already read)."""
-        field_ = field_ or self.make_field()
+        ``seed``."""
+        field_ = self.make_field()
         # max_field_s None: fleet() sets the limit from the field's lower bound
         limit = 1 if self.max_field_s is None else max(1, round(self.max_field_s / self.control_dt))
         return {
@@ -139,9 +139,9 @@ class DispatchScenario:
             "max_cycles": limit,
         }
 
-    def fleet(self, seed: int, field_: Field | None = None) -> FleetParallelEnv:
+    def fleet(self, seed: int) -> FleetParallelEnv:
         """The dispatch-level fleet env of field seed ``seed`` (not yet reset)."""
-        env = FleetParallelEnv(**self.env_kwargs(seed, field_))
+        env = FleetParallelEnv(**self.env_kwargs(seed))
         if self.max_field_s is None:
             limit = TIME_LIMIT_FACTOR * env.setup.lower_bound_s + TIME_LIMIT_EXTRA_S
             env.max_cycles = max(1, round(limit / self.control_dt))

@@ -1,20 +1,22 @@
 """The logistics leaderboard of cart dispatch: baseline dispatchers and learned policies on
-the same small fields and evaluation seeds (paired).
+the same fields and evaluation seeds (paired): the 200 x 110 m rectangle, the embedded
+default field or a real boundary (``field``, harvested whole).
 
 An entry is ``heuristic`` or ``optimising`` (the model-based baseline's dispatchers), or
 ``rllib-ppo:DIR`` / ``sb3-ppo:DIR`` (a run folder of ``graincart train-dispatch``). Every
-(entry, fleet, seed) episode is one file ``OUT/episodes/<entry>__<fleet>__seed<S>.json``
-(a rerun skips those written); with the ray engine each is a Ray task. The seed draws the
-field's procedural yield map (:class:`graincart.agents.dispatch.DispatchScenario`); it must
-not be a training seed. ``rllib-ppo`` policies play every cart through
+(entry, field, fleet, seed) episode is one file
+``OUT/episodes/<entry>__[<field>__]<fleet>__seed<S>.json`` (a rerun skips those written);
+with the ray engine each is a Ray task. The seed draws the field's procedural yield map
+(:class:`graincart.agents.dispatch.DispatchScenario`); it must not be a training seed.
+``rllib-ppo`` policies play every cart through
 :class:`~graincart.agents.dispatch.FleetDecisions`; ``sb3-ppo`` plays ``cart_0`` of
 ``GrainCartField-v0`` (:class:`~graincart.agents.dispatch.FieldDecisions`), the baseline
 runs the other carts.
 
-:func:`render_board` writes ``OUT/LOGISTICS.md`` from every episode file: per fleet, each
-entry's mean over seeds with a 95 % percentile-bootstrap CI (:mod:`graincart.bench.stats`),
-the IQM of combine idle, and the paired difference of combine idle to the heuristic
-dispatcher on the same seeds, with its CI.
+:func:`render_board` writes ``OUT/LOGISTICS.md`` from every episode file: a section per
+field, in it per fleet each entry's mean over seeds with a 95 % percentile-bootstrap CI
+(:mod:`graincart.bench.stats`), the IQM of combine idle, and the paired difference of
+combine idle to the heuristic dispatcher on the same seeds, with its CI.
 """
 
 from __future__ import annotations
