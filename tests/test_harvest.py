@@ -195,3 +195,23 @@ def test_a_rig_in_a_bay_too_small_for_a_u_turn_turns_round_in_physics_off_the_cr
     assert abs(wrap_angle(unit.tr[2] - (th + math.pi))) < math.pi / 4
     assert crop.crop_run_over_m2 == 0.0
     assert world.state().collisions == 0
+
+
+def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
+    # Two combines, one cart: the farther combine's tank is nearly full, the nearer one's
+    # far from it. The cart must set off for the farther one (the nearer one is not due).
+    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
+    setup = build_fleet(field, combines=2, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(
+        world, "optimising", staging=setup.staging, opening_s=setup.opening_s
+    )
+    while world.time_s < 45.0:  # the intake rates are measured over 30 s
+        world.step_fleet(*controller.act())
+    cart = world.carts[0].tr[:2]
+    near, far = sorted((0, 1), key=lambda i: math.dist(cart, world.combines[i].pose[:2]))
+    cap = world.vehicles.combine.tank_capacity_kg
+    world.combines[far].tank_kg, world.combines[near].tank_kg = 0.97 * cap, 0.1 * cap
+    controller._update_calls()
+    controller._dispatch()
+    assert controller.plans[0].combine == far

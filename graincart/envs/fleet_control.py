@@ -8,10 +8,11 @@ carts through their unload cycle (``world.set_cart_state``):
 * **Calls and dispatch.** ``heuristic``: a combine calls at ``call_fill`` of its tank; the
   oldest call gets the nearest free cart (first called, first served, as the Farming
   Simulator unloaders). ``optimising``: a rolling horizon predicts each combine's
-  tank-full time from its recent intake and assigns free carts (and those about to be
-  free) to the combines by scipy's ``linear_sum_assignment`` on the predicted combine idle
-  (arrival minus full time, clipped at 0) plus a small travel term; a cart leaves when its
-  predicted travel time says it must.
+  tank-full time from its recent intake and pairs the free carts with the calling combines
+  by scipy's ``linear_sum_assignment``: with a cart for every call, the pairing of least
+  total travel; with fewer, the combines a cart must leave for now come first, each the
+  nearest free cart. A paired cart leaves when its predicted travel plus a margin reaches
+  the combine's full time.
 * **Routes.** Shortest 8-connected paths (scipy's Dijkstra) on a grid of the world's
   :class:`~graincart.envs.crop.CropGrid` where no standing crop, hole or combine lies within
   the cart's half width plus ``clearance_m``; followed by pure pursuit.
@@ -356,6 +357,10 @@ class FleetController:
             for c, (_, x, y, _) in zip(world.combines, self._tracks, strict=True)
         ]
         """Each combine's top speed along its track table [m per track s] (1 % over)."""
+        self._orders: list[int | None] = [None] * len(world.carts)
+        """The combine each cart was last sent to, until it gets there."""
+        self._failed: dict[tuple[int, int], float] = {}
+        """(cart, combine): when that cart last came back without reaching it [s]."""
         self.waiting = [False] * len(world.combines)
         """Combines stopped to wait for a cart where one can reach them."""
         self.stop_s = [0.0] * len(world.combines)
@@ -722,6 +727,7 @@ class FleetController:
         if self.dispatcher == "external":
             return
         free = [j for j in range(len(w.carts)) if self._free(j)]
+        self._note_failed_rendezvous()
         if not free or not self.calls:
             return
         if self.dispatcher == "heuristic":
@@ -732,7 +738,7 @@ class FleetController:
                 free.remove(j)
                 self._assign(j, i)
             return
-        cap = w.vehicles.combine.tank_capacity_kg
+        cap, cfg = w.vehicles.combine.tank_capacity_kg, self.config
         calls = list(self.calls)
         cost = np.zeros((len(free), len(calls)))
         leave = np.zeros_like(cost)
@@ -743,17 +749,40 @@ class FleetController:
                 travel = self._travel_s(j, i)
                 due = c.state == "done" or c.held or self.waiting[i]  # stopped: rate 0
                 full_in = 0.0 if due else full_in
-                cost[a, b] = max(0.0, travel - full_in) + 1e-3 * travel
+                failed = w.time_s - self._failed.get((j, i), -math.inf) < cfg.rendezvous_timeout_s
+                cost[a, b] = travel + 1e5 * failed  # another cart, or another combine, first
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
-        rows, cols = linear_sum_assignment(np.minimum(cost, 1e9))
+        if len(free) < len(calls):
+            # Fewer free carts than calls: the combines a cart must leave for now come first,
+            # each served by the nearest free cart (a combine calling later would win a cart
+            # at zero cost, nobody would leave for the one filling up).
+            urgent = (leave <= 0.0).any(axis=0)
+            cost = np.where(urgent, 1e-3 * cost - 1e3, 0.0)
+        # else a cart for every call: the pairing of least total travel, the due ones leave
+        rows, cols = linear_sum_assignment(cost)
         for a, b in zip(rows, cols, strict=True):
             if leave[a, b] <= 0.0:
                 self._assign(free[a], calls[b])
+
+    def _note_failed_rendezvous(self) -> None:
+        """Note each cart free again without having reached the combine it was sent to (its
+        rendezvous timed out): for ``rendezvous_timeout_s`` the optimising dispatcher sends
+        another cart there, or this one to another combine, first."""
+        for j, unit in enumerate(self.world.carts):
+            order = self._orders[j]
+            if order is None:
+                continue
+            if unit.state == "unloading":
+                self._orders[j] = None
+            elif self._free(j):
+                self._failed[(j, order)] = self.world.time_s
+                self._orders[j] = None
 
     def _assign(self, j: int, i: int) -> None:
         plan = self.plans[j]
         plan.combine, plan.path, plan.goal = i, None, None
         self.calls.pop(i, None)
+        self._orders[j] = i
         self._set(j, "called")
 
     # ------------------------------------------------------------------ driving
