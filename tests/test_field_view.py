@@ -175,7 +175,7 @@ def test_at_the_drive_level_the_augers_the_baseline_left_run_for_the_agent():
     env = make("drive")
     env.reset(seed=0)
     world, plans = env.unwrapped.world, env.unwrapped.controller.plans
-    for step in range(4500):
+    for step in range(5000):  # 1,000 s
         action = np.array([-0.5, -1.0], np.float32) if step < 50 else STILL
         env.step(action)
         at = {plans[1].combine} if world.carts[1].state in ("unloading", "departing") else set()
