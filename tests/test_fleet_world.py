@@ -331,7 +331,8 @@ def test_bad_fleet_parameters_name_themselves(kwargs, match):
 
 
 def test_free_points_follow_the_cuts_and_the_holes():
-    """free_points (kept up to date as the headers cut) against the grid looked up directly,
+    """free_points (kept up to date as the headers cut) and open_points against the grid
+    looked up directly,
     and each cut's grain against the cells it turned from standing to cut."""
     field = shapely.box(0.0, 0.0, 60.0, 40.0).difference(shapely.Point(30.0, 20.0).buffer(5.0))
     crop = CropGrid.from_polygon(field, 0.8, 1.0, margin_m=3.0)
@@ -354,3 +355,7 @@ def test_free_points_follow_the_cuts_and_the_holes():
     assert expected.any() and not expected.all() and crop.cut_cells > 0
     pond = shapely.contains_xy(shapely.Point(30.0, 20.0).buffer(4.0), pts[:, 0], pts[:, 1])
     assert pond.any() and not crop.free_points(pts[pond]).any()
+    opened = np.zeros(len(pts), bool)  # open_points: on the grid and off holes, crop or not
+    opened[on] = ~crop.blocked[iy[on], ix[on]]
+    assert np.array_equal(crop.open_points(pts), opened)
+    assert (opened & ~expected).any() and not crop.open_points(pts[pond]).any()

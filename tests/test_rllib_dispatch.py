@@ -158,6 +158,20 @@ def test_rank_dispatch_rejects_bad_input_in_one_line(tmp_path, capsys, argv, mes
     assert err.startswith("graincart: error: ") and message in err and err.count("\n") == 1
 
 
+def _board_metrics(idle_s: float, finished: bool) -> dict:
+    """An episode's metrics for a board: combine idle ``idle_s`` [s], field time 900 s plus
+    that against a bound of 880 s."""
+    return {
+        "finished": finished,
+        "field_time_s": 900.0 + idle_s,
+        "lower_bound_field_time_s": 880.0,
+        "combine_idle_s": idle_s,
+        "delivered_kg": 1.0,
+        "collisions": 0,
+        "crop_run_over_m2": 0.0,
+    }
+
+
 def test_the_board_pairs_seeds_and_ranks_by_combine_idle(tmp_path):
     from graincart.bench.dispatch_board import render_board
 
@@ -166,15 +180,7 @@ def test_the_board_pairs_seeds_and_ranks_by_combine_idle(tmp_path):
     (tmp_path / "episodes").mkdir()
     for name, by_seed in idle.items():
         for seed, value in by_seed.items():
-            metrics = {
-                "finished": seed == 1000,
-                "field_time_s": 900.0 + value,
-                "lower_bound_field_time_s": 880.0,
-                "combine_idle_s": value,
-                "delivered_kg": 1.0,
-                "collisions": 0,
-                "crop_run_over_m2": 0.0,
-            }
+            metrics = _board_metrics(value, finished=seed == 1000)
             record = {"entry": name, "seed": seed, "scenario": scenario, "metrics": metrics}
             (tmp_path / f"episodes/{name}__{seed}.json").write_text(json.dumps(record))
     text = render_board(tmp_path, "graincart rank-dispatch ...").read_text()
@@ -229,15 +235,7 @@ def test_boards_on_different_fields_do_not_mix(tmp_path):
     for field, entries in idle.items():
         scenario = DispatchScenario(combines=2, carts=1, field=field)
         for name, value in entries.items():
-            metrics = {
-                "finished": True,
-                "field_time_s": 900.0 + value,
-                "lower_bound_field_time_s": 880.0,
-                "combine_idle_s": value,
-                "delivered_kg": 1.0,
-                "collisions": 0,
-                "crop_run_over_m2": 0.0,
-            }
+            metrics = _board_metrics(value, finished=True)
             record = {"entry": name, "seed": 1000, "scenario": scenario.to_dict()}
             path = episode_path(tmp_path, name, scenario, 1000)
             path.write_text(json.dumps({**record, "metrics": metrics}))

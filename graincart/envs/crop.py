@@ -55,6 +55,7 @@ class CropGrid:
         self.field_area_m2 = float(self._inside.sum()) * self.cell_area_m2
         self.total_kg = float(self._cell_kg.sum())
         self.blocked = np.zeros(inside.shape, bool) if blocked is None else np.asarray(blocked)
+        self._open = np.append(~self.blocked.ravel(), False)  # open_points'; last: off grid
         self._bars: dict[tuple[float, float], list[float]] = {}
         self.reset()
 
@@ -115,6 +116,12 @@ class CropGrid:
         off holes."""
         xy = np.asarray(points, float)
         return self._free[self.cells(xy[:, 0], xy[:, 1])]
+
+    def open_points(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bool: whether each point (k, 2) [m] is on the grid and off holes (standing
+        crop or not)."""
+        xy = np.asarray(points, float)
+        return self._open[self.cells(xy[:, 0], xy[:, 1])]
 
     def free_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """:meth:`free_points` of the points of coordinates ``x``, ``y`` (arrays of one

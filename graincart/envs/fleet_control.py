@@ -125,13 +125,13 @@ def _running(pick, a: np.ndarray, width: int) -> np.ndarray:
     return pick(run[: len(a) - width + 1], run[width - k : len(a) - k + 1])
 
 
-def _rectangle(pose, front: float, rear: float, width: float) -> shapely.Polygon:
-    """The rectangle from ``rear`` behind to ``front`` ahead of ``pose`` (x, y, theta),
-    ``width`` wide [m]."""
+def _placed(pose, corners: np.ndarray) -> shapely.Polygon:
+    """The polygon of body-frame ``corners`` (k, 2) [m] at ``pose`` (x, y, theta)."""
     x, y, th = pose
     c, s = math.cos(th), math.sin(th)
-    corners = [(front, width / 2), (-rear, width / 2), (-rear, -width / 2), (front, -width / 2)]
-    return shapely.Polygon([(x + c * a - s * b, y + s * a + c * b) for a, b in corners])
+    return shapely.Polygon(
+        np.c_[x + c * corners[:, 0] - s * corners[:, 1], y + s * corners[:, 0] + c * corners[:, 1]]
+    )
 
 
 def _raster(polygon: shapely.Geometry, cell_m: float):
@@ -333,6 +333,9 @@ class FleetController:
         self._wait_check = [(-math.inf, False)] * len(world.combines)
         self._local = self._slot_local()
         tractor, cart = v.tractor, v.cart
+        wheels = cart.outline()["bin"] * [1.0, cart.body_width / cart.bin_width]
+        self._rig_corners = (tractor.outline()["body"], wheels)
+        """Tractor body and cart (bin length, wheel width) corners in their frames [m]."""
         self._rig = Rig(
             v.hitch_offset,
             cart.hitch_length,
@@ -1154,14 +1157,9 @@ class FleetController:
             gap = min(gap, max(min(mine.distance(b) for b in bodies) - 0.7, 0.1))
         pad = gap + TURN_CELL_M / math.sqrt(2.0)
         rasters = [_raster(body.buffer(pad), TURN_CELL_M) for body in bodies]
-        ny, nx = crop.shape
-        holes = crop.blocked
 
         def clear(pts: np.ndarray) -> np.ndarray:
-            ix = np.floor((pts[:, 0] - crop.x0) / crop.cell_m).astype(np.int64)
-            iy = np.floor((pts[:, 1] - crop.y0) / crop.cell_m).astype(np.int64)
-            on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-            ok = on & ~holes[np.where(on, iy, 0), np.where(on, ix, 0)]
+            ok = crop.open_points(pts)
             for x0, y0, blocked in rasters:
                 bx = np.floor((pts[:, 0] - x0) / TURN_CELL_M).astype(np.int64)
                 by = np.floor((pts[:, 1] - y0) / TURN_CELL_M).astype(np.int64)
@@ -1176,20 +1174,13 @@ class FleetController:
 
     def _rig_polygon(self, unit) -> shapely.Geometry:
         """The tractor's body and the cart's (bin length, wheel width) as one shape."""
-        v = self.world.vehicles
-        tractor, cart = v.tractor, v.cart
-        return shapely.union(
-            _rectangle(unit.tr[:3], tractor.body_front, tractor.body_rear, tractor.body_width),
-            _rectangle(unit.ka[:3], cart.bin_front, cart.bin_rear, cart.body_width),
-        )
+        tractor, cart = self._rig_corners
+        return shapely.union(_placed(unit.tr[:3], tractor), _placed(unit.ka[:3], cart))
 
     def _combine_polygon(self, combine) -> shapely.Geometry:
         """A combine's body and header as one shape."""
-        c = self.world.vehicles.combine
-        return shapely.union(
-            _rectangle(combine.pose, c.body_front, c.body_rear, c.body_width),
-            _rectangle(combine.pose, c.header_front, -c.header_rear, c.header_width),
-        )
+        outline = self.world.vehicles.combine.outline()
+        return shapely.union(*(_placed(combine.pose, outline[k]) for k in ("body", "header")))
 
     def _turning(self, j: int) -> tuple[float, float] | None:
         """Rig j's command on its multi-point turn: each move's feedback law (as planned)

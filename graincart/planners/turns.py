@@ -40,8 +40,14 @@ REVERSE_COST, SWITCH_COST = 2.0, 4.0
 
 FORWARD = 1.0
 REVERSE = -1.0
-MOVES = ((FORWARD, 1.0), (FORWARD, 0.0), (FORWARD, -1.0), (REVERSE, 0.0), (REVERSE, 1.0))
-MOVES += ((REVERSE, -1.0),)
+MOVES = (
+    (FORWARD, 1.0),
+    (FORWARD, 0.0),
+    (FORWARD, -1.0),
+    (REVERSE, 0.0),
+    (REVERSE, 1.0),
+    (REVERSE, -1.0),
+)
 """(direction, steer): forward at full lock left / straight / right; reverse with the hitch
 steered to 0, +REVERSE_PHI, -REVERSE_PHI (steer * REVERSE_PHI)."""
 _DIRECTIONS = np.array([direction for direction, _ in MOVES])
