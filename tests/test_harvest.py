@@ -215,3 +215,36 @@ def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
     controller._update_calls()
     controller._dispatch()
     assert controller.plans[0].combine == far
+
+
+@pytest.mark.parametrize("dispatcher", ["heuristic", "optimising"])
+def test_a_cart_that_gets_no_grain_serves_another_combine_first(dispatcher):
+    # A combine whose auger delivers nothing to the cart (on the Dutch parcel a finished
+    # combine stood in the other's slot, out of its auger's reach): after
+    # no_flow_timeout_s without grain the cart leaves, and the dispatcher sends it to the
+    # other calling combine, not straight back.
+    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
+    setup = build_fleet(field, combines=2, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(
+        world, dispatcher, staging=setup.staging, opening_s=setup.opening_s
+    )
+    while world.time_s < 45.0:
+        world.step_fleet(*controller.act())
+    cap = world.vehicles.combine.tank_capacity_kg
+    for c in world.combines:
+        c.tank_kg = 0.9 * cap
+    plan = controller.plans[0]
+    while plan.combine is None:
+        world.step_fleet(*controller.act())
+    blocked, set_auger = plan.combine, world.set_auger
+    world.set_auger = lambda i, mode: set_auger(i, "off" if i == blocked else mode)
+    served, gave_up_at = [blocked], None
+    while world.time_s < 600.0 and len(served) < 2:
+        world.step_fleet(*controller.act())
+        if gave_up_at is None and world.carts[0].state == "departing":
+            gave_up_at = world.time_s
+            assert world.carts[0].cart_kg == 0.0  # it left with nothing
+        if plan.combine is not None and plan.combine != served[-1]:
+            served.append(plan.combine)
+    assert gave_up_at is not None and served == [blocked, 1 - blocked]

@@ -283,6 +283,8 @@ class _CartPlan:
         self.best_m, self.best_t = math.inf, -math.inf
         self.travel = 0.0
         self.hold = False
+        self.gave_up = False
+        """Whether the last unload ended with no grain flowing (see ``no_flow_timeout_s``)."""
         self.flow_kg = 0.0
         self.flow_t = -math.inf
         self.turning_at = -math.inf
@@ -733,15 +735,20 @@ class FleetController:
         self._note_failed_rendezvous()
         if not free or not self.calls:
             return
+        cap, cfg = w.vehicles.combine.tank_capacity_kg, self.config
+
+        def failed(j: int, i: int) -> bool:
+            return w.time_s - self._failed.get((j, i), -math.inf) < cfg.rendezvous_timeout_s
+
         if self.dispatcher == "heuristic":
             for i in sorted(self.calls, key=self.calls.get):
-                if not free:
-                    break
-                j = min(free, key=lambda j: self._travel_s(j, i))
+                able = [j for j in free if not failed(j, i)]
+                if not able:
+                    continue
+                j = min(able, key=lambda j: self._travel_s(j, i))
                 free.remove(j)
                 self._assign(j, i)
             return
-        cap, cfg = w.vehicles.combine.tank_capacity_kg, self.config
         calls = list(self.calls)
         cost = np.zeros((len(free), len(calls)))
         leave = np.zeros_like(cost)
@@ -752,8 +759,7 @@ class FleetController:
                 travel = self._travel_s(j, i)
                 due = c.state == "done" or c.held or self.waiting[i]  # stopped: rate 0
                 full_in = 0.0 if due else full_in
-                failed = w.time_s - self._failed.get((j, i), -math.inf) < cfg.rendezvous_timeout_s
-                cost[a, b] = travel + 1e5 * failed  # another cart, or another combine, first
+                cost[a, b] = travel + 1e5 * failed(j, i)  # another cart or combine first
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
         if len(free) < len(calls):
             # Fewer free carts than calls: the combines a cart must leave for now come first,
@@ -769,8 +775,9 @@ class FleetController:
 
     def _note_failed_rendezvous(self) -> None:
         """Note each cart free again without having reached the combine it was sent to (its
-        rendezvous timed out): for ``rendezvous_timeout_s`` the optimising dispatcher sends
-        another cart there, or this one to another combine, first."""
+        rendezvous timed out; a cart that gave up for no grain flowing is noted when it
+        leaves): for ``rendezvous_timeout_s`` the dispatchers send another cart there, or
+        this one to another combine, first."""
         for j, unit in enumerate(self.world.carts):
             order = self._orders[j]
             if order is None:
@@ -1348,7 +1355,9 @@ class FleetController:
             if not plan.hold and not self._window_clear(i, c.tau, cfg.peel_s, 0.0):
                 plan.hold = True  # unload it standing before its turn or standing crop
             if fill >= cfg.depart_fill or empty or stuck:
-                plan.hold = False
+                plan.hold, plan.gave_up = False, stuck and not empty
+                if plan.gave_up:  # its auger cannot reach this cart here: another first
+                    self._failed[(j, i)] = now
                 w.set_auger(i, "off")
                 self._set(j, "departing")
                 xc, yc, tc = c.pose
@@ -1379,10 +1388,13 @@ class FleetController:
                 c = w.combines[i]
                 again = fill < 0.8 * cfg.depart_fill and c.tank_kg > 0.2 * c_cap(w)
                 plan.path = plan.goal = None
-                if again:
+                if again and not plan.gave_up:
                     self._set(j, "called")
                     return 0.0, 0.0
                 plan.combine = None
+                if fill < 0.5:  # gave up with room: free for the dispatcher on its way back
+                    self._set(j, "returning")
+                    return 0.0, 0.0
                 plan.truck = self._nearest_truck(j)
                 self._set(j, "to_truck")
                 state = "to_truck"
