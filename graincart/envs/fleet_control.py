@@ -80,6 +80,7 @@ class FleetConfig:
     depart_s: float = 10.0
     replan_s: float = 8.0
     retry_s: float = 3.0
+    turn_retry_max_s: float = 48.0
     stuck_s: float = 20.0
     stall_s: float = 40.0
     replan_m: float = 10.0
@@ -297,6 +298,8 @@ class _CartPlan:
         self.turn_since = -math.inf
         self.turn_failed_at = {False: -math.inf, True: -math.inf}
         """When a turn search failed last, without and with crop allowed (``boxed_in``)."""
+        self.turn_fails = {False: (0, (math.nan, math.nan)), True: (0, (math.nan, math.nan))}
+        """Failed turn searches in a row from one place (within 1 m), and where."""
         self.turn_path, self.turn_k = None, 0
 
 
@@ -1108,12 +1111,17 @@ class FleetController:
         ground (off standing crop and holes, ``clearance_m`` from the other vehicles as they
         stand), or, ``boxed_in``, the turn round where it stands towards that point that
         runs over the least crop; its first command, or None if there is none (tried again
-        after ``retry_s``)."""
+        after ``retry_s``, doubled for each search in a row that failed from where it stands,
+        up to ``turn_retry_max_s``)."""
         w, plan, cfg = self.world, self.plans[j], self.config
-        now = w.time_s
-        if now - plan.turn_failed_at[boxed_in] < cfg.retry_s:
+        now, unit = w.time_s, w.carts[j]
+        fails, where = plan.turn_fails[boxed_in]
+        if math.dist(where, unit.tr[:2]) > 1.0:
+            fails = 0
+        wait = min(cfg.retry_s * 2.0**fails, cfg.turn_retry_max_s) if fails else 0.0
+        if now - plan.turn_failed_at[boxed_in] < max(wait, cfg.retry_s):
             return None
-        path, unit = plan.path, w.carts[j]
+        path = plan.path
         along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path[k:], axis=0).T))]
         target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
         a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
@@ -1134,6 +1142,7 @@ class FleetController:
             turn = plan_turn(self._rig, start, goal, free)
         if turn is None or not turn.moves:
             plan.turn_failed_at[boxed_in] = now
+            plan.turn_fails[boxed_in] = (fails + 1, tuple(unit.tr[:2]))
             return None
         plan.turn, plan.turn_move, plan.turn_done_m = turn, 0, 0.0
         plan.turn_at, plan.turn_since = tuple(unit.tr[:2]), now
@@ -1392,7 +1401,7 @@ class FleetController:
                     self._set(j, "called")
                     return 0.0, 0.0
                 plan.combine = None
-                if fill < 0.5:  # gave up with room: free for the dispatcher on its way back
+                if plan.gave_up and fill < 0.5:  # room left: free for the dispatcher
                     self._set(j, "returning")
                     return 0.0, 0.0
                 plan.truck = self._nearest_truck(j)
