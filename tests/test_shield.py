@@ -145,3 +145,34 @@ def test_a_formation_pair_is_kept_only_from_touching():
     inward = [(2.0, -0.4), (0.0, 0.0)]  # steering into it: braked even in formation
     commands, _ = shield(inward, [1.0], formation={(0, 0)})
     assert commands[0][0] == 0.0 and shield.braked == {0: 0}
+
+
+def test_a_bent_rig_escaping_backwards_straightens_its_hitch():
+    # A cart braked against a standing combine backs out of its way: steering the hitch
+    # straight as it goes (backing with no yaw rate folds a bent rig further).
+    world = World(
+        preset("full-scale"),
+        [straight(speed=2.0)],
+        cart_starts=((16.0, 3.0, math.pi),),
+        unload_start_s=math.inf,
+    )
+    world.reset(0)
+    for _ in range(30):  # a left turn bends the hitch
+        world.step_fleet([(2.0, 0.25)], [0.0])
+    unit = world.carts[0]
+
+    def hitch():
+        return abs((unit.tr[2] - unit.ka[2] + math.pi) % (2 * math.pi) - math.pi)
+
+    bent = hitch()
+    assert bent > 0.2
+    shield = CollisionShield(world)
+    backing = []
+    for _ in range(400):  # on at the combine standing ahead
+        commands, scales = shield([(1.5, 0.0)], [0.0])
+        world.step_fleet(commands, scales)
+        if commands[0][0] < 0.0:
+            backing.append(hitch())
+    assert shield.escapes >= 1 and backing
+    assert max(backing) <= bent + 0.02 and backing[-1] < bent
+    assert world.state().collisions == 0

@@ -131,3 +131,21 @@ def test_a_boxed_in_rig_gets_a_turn_over_crop_and_less_of_it_as_crop_costs_more(
         assert arrived(end, target) and free(footprint(r, end[None])[0]).all()
         metres.append(crop_metres(r, start, turn.moves, free))
     assert 0.0 < metres[1] <= metres[0]
+
+
+def test_a_rig_bent_past_its_hitch_limit_straightens_without_folding_further():
+    # Jackknifed past the limit (shield escapes used to back it straight, folding it): each
+    # move may not bend it further than where it started, and the turn ends straight.
+    r = rig()
+    bent = r.max_hitch + 0.5  # a metre of any move leaves it past the limit
+    free = region((-40.0, -40.0, 40.0, 40.0))
+    start, target = (0.0, 0.0, bent, 0.0), (20.0, 0.0, 0.0)
+    turn = plan_turn(r, start, target, free, max_cost_m=200.0)
+    assert turn is not None
+    state, worst = np.asarray(start, float).reshape(1, 4), bent
+    for direction, steer, metres in turn.moves:
+        state, path = advance(r, state, direction, steer, metres)
+        phi = np.abs((path[0, :, 2] - path[0, :, 3] + math.pi) % (2 * math.pi) - math.pi)
+        assert phi.max() <= max(worst, r.max_hitch) + 1e-9
+        worst = max(min(worst, phi[-1]), r.max_hitch)
+    assert abs(state[0, 2] - state[0, 3]) <= 0.35 + 1e-9

@@ -47,7 +47,7 @@ from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import dijkstra
 
-from graincart.envs.shield import CollisionShield
+from graincart.envs.shield import CollisionShield, straightening_reverse
 from graincart.envs.world import World, wrap_angle
 from graincart.planners.routes import grid_graph
 from graincart.planners.tracking import SamsonGains, samson_control
@@ -477,18 +477,9 @@ class FleetController:
         return self._strip_clear(j, w.carts[j].ka[:3], rear - np.arange(0.0, 4.0 + 1e-9, 1.0))
 
     def _reverse(self, j: int) -> tuple[float, float]:
-        """World (speed, turn) reversing cart j at ``reverse_speed_m_s``, its yaw rate
-        steering the hitch angle phi back to straight: with the cart's heading rate
-        v sin(phi) / L backwards, omega = v sin(phi) / L - k phi gives dphi/dt = -k phi."""
-        w = self.world
-        v = -self.config.reverse_speed_m_s
-        phi = self._hitch(j)
-        length = w.vehicles.cart.hitch_length + w.vehicles.hitch_offset
-        omega = v * math.sin(phi) / length - 2.0 * abs(v) / length * phi
-        tr = w.vehicles.tractor
-        if w.vehicles.tractor_model == "car":
-            return v, math.atan(omega * tr.wheelbase / v)
-        return v, omega
+        """World (speed, turn) reversing cart j at ``reverse_speed_m_s``, its hitch steered
+        straight (:func:`~graincart.envs.shield.straightening_reverse`)."""
+        return straightening_reverse(self.world, j, self.config.reverse_speed_m_s)
 
     def _can_reverse(self, j: int) -> bool:
         """Whether cart j may reverse now: its hitch within ``reverse_hitch_rad`` of
@@ -1105,9 +1096,12 @@ class FleetController:
         plan.stuck_since = None
         return self._command(max(v, 1.0), v * kappa)
 
-    def _turn_round(self, j: int, k: int, boxed_in: bool = False) -> tuple[float, float] | None:
+    def _turn_round(
+        self, j: int, k: int, boxed_in: bool = False, onto=None
+    ) -> tuple[float, float] | None:
         """Start a multi-point turn (:func:`~graincart.planners.turns.plan_turn`) that
-        brings rig j onto its path 2 turning radii on from path point ``k``, over free
+        brings rig j onto its path 2 turning radii on from path point ``k`` (or within 3 m
+        and 0.3 rad of the pose ``onto``, (x, y, theta) [m, rad]), over free
         ground (off standing crop and holes, ``clearance_m`` from the other vehicles as they
         stand), or, ``boxed_in``, the turn round where it stands towards that point that
         runs over the least crop; its first command, or None if there is none (tried again
@@ -1121,11 +1115,14 @@ class FleetController:
         wait = min(cfg.retry_s * 2.0**fails, cfg.turn_retry_max_s) if fails else 0.0
         if now - plan.turn_failed_at[boxed_in] < max(wait, cfg.retry_s):
             return None
-        path = plan.path
-        along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path[k:], axis=0).T))]
-        target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
-        a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
-        goal = (*path[target], math.atan2(b[1] - a[1], b[0] - a[0]))
+        path, target, reach = plan.path, k, {}
+        if onto is not None:
+            goal, reach = tuple(onto), {"reach_m": 3.0, "facing_rad": 0.3}
+        else:
+            along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path[k:], axis=0).T))]
+            target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
+            a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
+            goal = (*path[target], math.atan2(b[1] - a[1], b[0] - a[0]))
         if boxed_in:  # turn round where it stands, to face its path
             x, y = unit.tr[:2]
             goal = (x, y, math.atan2(path[target][1] - y, path[target][0] - x))
@@ -1139,14 +1136,14 @@ class FleetController:
 
             turn = plan_turn(self._rig, start, goal, free, 400.0, open_ground=near)
         else:
-            turn = plan_turn(self._rig, start, goal, free)
+            turn = plan_turn(self._rig, start, goal, free, **reach)
         if turn is None or not turn.moves:
             plan.turn_failed_at[boxed_in] = now
             plan.turn_fails[boxed_in] = (fails + 1, tuple(unit.tr[:2]))
             return None
         plan.turn, plan.turn_move, plan.turn_done_m = turn, 0, 0.0
         plan.turn_at, plan.turn_since = tuple(unit.tr[:2]), now
-        plan.turn_path, plan.turn_k = path, target
+        plan.turn_path, plan.turn_k = (None, k) if onto is not None else (path, target)
         self.turns += 1
         return self._turning(j)
 
@@ -1326,6 +1323,7 @@ class FleetController:
             else:
                 ready = self._window_clear(i, c.tau, 8.0)
             if close and aligned and ready:
+                plan.turn = None
                 self._set(j, "unloading")
                 w.set_auger(i, "auto")
                 return self._follow_slot(j, slot, v_ref, w_ref)
@@ -1350,7 +1348,9 @@ class FleetController:
             out = self._pursue(j)
             if out is None:
                 if standing:
-                    return self._approach(j, slot)
+                    if not (close and aligned):  # held off behind it: turn to come in straight
+                        out = self._turn_round(j, plan.progress, onto=behind)
+                    return self._approach(j, slot) if out is None else out
                 plan.travel = max(plan.travel - cfg.replan_s, 0.0)
                 return 0.0, 0.0
             return out

@@ -22,11 +22,25 @@ import math
 
 import numpy as np
 
-from graincart.envs.world import World, axis_box
+from graincart.envs.world import World, axis_box, wrap_angle
 
 CLOSING_TOLERANCE_M = 0.02
 """A pair's predicted gap must fall this much below its gap now to count as closing [m]
 (moving along a standing vehicle keeps the gap to within the rollout's error)."""
+
+
+def straightening_reverse(world: World, j: int, speed: float) -> tuple[float, float]:
+    """World (speed, turn) backing cart j at ``speed`` [m/s], its yaw rate steering the
+    hitch angle phi back to straight: with the cart's heading rate v sin(phi) / L
+    backwards, omega = v sin(phi) / L - k phi gives dphi/dt = -k phi (backing with no yaw
+    rate folds a bent rig further)."""
+    v, unit = -speed, world.carts[j]
+    phi = wrap_angle(unit.tr[2] - unit.ka[2])
+    length = world.vehicles.cart.hitch_length + world.vehicles.hitch_offset
+    omega = v * math.sin(phi) / length - 2.0 * abs(v) / length * phi
+    if world.vehicles.tractor_model == "car":
+        return v, math.atan(omega * world.vehicles.tractor.wheelbase / v)
+    return v, omega
 
 
 _CORNERS = np.array([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
@@ -341,6 +355,8 @@ class CollisionShield:
             del self._braked_since[j]
         for j, (move, start) in list(self._escaping.items()):
             unit = self.world.carts[j]
+            if move[0] < 0.0:  # backing: steer the hitch straight from where it is now
+                move = straightening_reverse(self.world, j, -move[0])
             trial = {**poses, n_c + j: self._rig_poses(j, move)}
             mine = [p for p in checked if n_c + j in p]
             if math.dist(unit.tr[:2], start) >= self.escape_m or self._conflicts(mine, trial):
@@ -359,7 +375,8 @@ class CollisionShield:
         return commands, scales
 
     def _escape(self, j: int, pairs, poses, commands) -> None:
-        """Give braked cart j the first of the escape moves (straight back, straight on,
+        """Give braked cart j the first of the escape moves (back with its hitch steered
+        straight, straight on,
         or on at full lock either way, slowly) that conflicts with nothing (see
         :meth:`_conflicts`) and keeps its tractor and cart off standing crop and holes; it
         keeps standing if none does."""
@@ -367,8 +384,8 @@ class CollisionShield:
         k = len(w.combines) + j
         mine = [pair for pair in pairs if k in pair]
         lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
-        back = -min(1.0, w.vehicles.tractor.max_reverse_speed)
-        moves = [(back, 0.0), (1.0, 0.0), (1.0, lock), (1.0, -lock)]
+        back = straightening_reverse(w, j, min(1.0, w.vehicles.tractor.max_reverse_speed))
+        moves = [back, (1.0, 0.0), (1.0, lock), (1.0, -lock)]
         paths = {move: self._rig_poses(j, move) for move in moves}
         crop = w.crop
         for move in moves:

@@ -165,7 +165,8 @@ def plan_turn(
     direction ``SWITCH_COST`` m; A* search) from ``start`` (x, y, theta, psi) to within
     ``reach_m`` of ``target`` (x, y, theta), heading within ``facing_rad`` of its theta and
     the hitch within ``straight_rad`` of straight, every sample's footprint ``free`` ((k, 2)
-    points -> (k,) bool) and the hitch within ``max_hitch``; None if none costs at most
+    points -> (k,) bool) and the hitch within ``max_hitch`` (a move from a pose beyond it,
+    never further out than there: a jackknifed rig may straighten); None if none costs at most
     ``max_cost_m`` or none is found among ``max_nodes`` lattice poses. A rig that starts
     off free ground (on crop) may take up to ``off_free_m`` of moves to get back onto it.
 
@@ -189,7 +190,8 @@ def plan_turn(
             nxt, path = advance(rig, states, direction, steer, STEP_M)
             checked = path[:, CHECK_EVERY - 1 :: CHECK_EVERY]
             phi = _wrap(checked[..., 2] - checked[..., 3])
-            ok = (np.abs(phi) <= rig.max_hitch).all(axis=1)
+            bent = np.abs(_wrap(states[:, 2] - states[:, 3]))
+            ok = (np.abs(phi) <= np.maximum(bent, rig.max_hitch)[:, None]).all(axis=1)
             on_free, on_open = np.zeros(len(ok), bool), np.zeros(len(ok), bool)
             if ok.any():
                 pts = footprint(rig, checked[ok]).reshape(-1, 2)
