@@ -1104,11 +1104,14 @@ class FleetController:
         and 0.3 rad of the pose ``onto``, (x, y, theta) [m, rad]), over free
         ground (off standing crop and holes, ``clearance_m`` from the other vehicles as they
         stand), or, ``boxed_in``, the turn round where it stands towards that point that
-        runs over the least crop; its first command, or None if there is none (tried again
+        runs over the least crop; its first command (braking, if it is still moving), or
+        None if there is none (tried again
         after ``retry_s``, doubled for each search in a row that failed from where it stands,
         up to ``turn_retry_max_s``)."""
         w, plan, cfg = self.world, self.plans[j], self.config
         now, unit = w.time_s, w.carts[j]
+        if math.hypot(*unit.tr[3:5]) > MOVING_M_S:
+            return 0.0, 0.0  # a turn starts standing (it is planned from a standing start)
         fails, where = plan.turn_fails[boxed_in]
         if math.dist(where, unit.tr[:2]) > 1.0:
             fails = 0
