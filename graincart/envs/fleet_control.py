@@ -1160,7 +1160,8 @@ class FleetController:
     def _turn_ground(self, j: int):
         """Rig j's turn-search tests, (n, 2) points [m] -> (n,) bool: ``free`` (off standing
         crop and holes, more than ``clearance_m`` from every other vehicle's footprint as
-        it stands now, or than rig j's distance less 0.7 m if it stands closer) and
+        it stands now, or than rig j's distance less 0.7 m if it stands closer, but no
+        less than the shield's margin plus 0.1 m, so that the shield lets its moves by) and
         ``open_ground`` (the same, standing crop allowed). The vehicles are rasterised once
         on cells of ``TURN_CELL_M``, each cell blocked whose centre lies within the gap plus
         half its diagonal (a point in a clear cell keeps the gap)."""
@@ -1170,7 +1171,8 @@ class FleetController:
         gap = self.config.clearance_m
         if bodies:  # a rig standing closer than that may keep its distance
             mine = self._rig_polygon(w.carts[j])
-            gap = min(gap, max(min(mine.distance(b) for b in bodies) - 0.7, 0.1))
+            near = min(mine.distance(b) for b in bodies) - 0.7
+            gap = min(gap, max(near, self.shield.margin_m + 0.1))  # one the shield lets by
         pad = gap + TURN_CELL_M / math.sqrt(2.0)
         rasters = [_raster(body.buffer(pad), TURN_CELL_M) for body in bodies]
 
@@ -1396,7 +1398,9 @@ class FleetController:
         if state == "departing":
             i = plan.combine
             t = now - plan.since
-            if t >= cfg.depart_s:
+            xc, yc = plan.frame[:2]
+            apart = math.hypot(unit.tr[0] - xc, unit.tr[1] - yc) > 2.0 * cfg.approach_m
+            if t >= cfg.depart_s or apart:  # apart: held off it, nothing to drop back from
                 c = w.combines[i]
                 again = fill < 0.8 * cfg.depart_fill and c.tank_kg > 0.2 * c_cap(w)
                 plan.path = plan.goal = None
