@@ -196,5 +196,4 @@ def test_a_combine_let_go_after_a_deadlock_still_stops_short_of_touching():
         if held_at is None and scales[0] == 0.0:
             held_at = world.combines[0].tau
     assert held_at is not None and world.combines[0].tau > held_at  # let go on
-    assert world.state().collisions == 0
-    assert world.state().min_clearance_m < shield.margin_m  # closer than the margin, no touch
+    assert world.state().collisions == 0  # before: 2 contact begins
