@@ -227,12 +227,25 @@ def test_clearance_is_the_polygon_distance():
         moving = [
             placed(outline[k], p) for k, p in zip(("tractor", "cart"), poses[1:], strict=True)
         ]
-        gap = clearance(*poses)
+        gap = clearance.gap(*poses)
         if gap <= 0.05:  # overlaps are only bounded (deepest corner), not measured here
             continue
         brute = min(_polygon_distance(m, c) for m in moving for c in combine)
         assert brute - 0.1 < gap <= brute + 1e-9  # samples 9 cm apart at most
         checked += 1
+
+
+def test_the_poses_read_in_place_are_pymunks():
+    world = World(preset("full-scale"), straight())
+    world.reset(0)
+    for k in range(30):
+        world.step(2.5, 0.2 * (-1) ** (k // 10))
+    unit = world.carts[0]
+    for pose, body in ((unit.tr, unit.tractor), (unit.ka, unit.cart_body)):
+        expected = (*body.position, body.angle, *body.velocity, body.angular_velocity)
+        assert pose == expected and body.angular_velocity != 0.0
+    combine = world.combines[0]
+    assert (*combine.body.velocity, combine.body.angular_velocity) == combine.vel
 
 
 def test_same_seed_same_run_and_gnss_noise_only_on_the_fixes():

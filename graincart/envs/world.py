@@ -58,16 +58,52 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import ffi as _ffi
 from pymunk._chipmunk_cffi import lib as _lib  # the body setters without pymunk's wrappers
 
 from graincart.vehicles import VehicleSet, check_offset
 
 # chipmunk's functions looked up once (an attribute of the cffi lib is a dict lookup a call)
 _space_step = _lib.cpSpaceStep
-_get_position, _get_velocity = _lib.cpBodyGetPosition, _lib.cpBodyGetVelocity
-_get_angle, _get_spin = _lib.cpBodyGetAngle, _lib.cpBodyGetAngularVelocity
-_set_position, _set_velocity = _lib.cpBodySetPosition, _lib.cpBodySetVelocity
-_set_angle, _set_spin = _lib.cpBodySetAngle, _lib.cpBodySetAngularVelocity
+_set_position, _set_angle = _lib.cpBodySetPosition, _lib.cpBodySetAngle
+
+_BODY_DOUBLES = 23
+"""The leading doubles of chipmunk's ``cpBody`` that :func:`_body_view` covers: [10], [11]
+velocity (of the centre of gravity), [14] angle, [15] angular velocity, [21], [22] the
+transform's translation (the body origin, what ``cpBodyGetPosition`` returns)."""
+
+
+def _body_view(body: pymunk.Body) -> memoryview:
+    """A body's chipmunk struct as doubles (:data:`_BODY_DOUBLES`), read and written in place.
+
+    It does what ``cpBodyGet*`` and ``cpBodySetVelocity`` / ``cpBodySetAngularVelocity``
+    do without their calls (each of those releases and takes back the GIL: 4 of 10 us of a
+    step's physics). The setters also wake a sleeping body, and no Space here sleeps."""
+    return memoryview(_ffi.buffer(_ffi.cast("char *", body._body), 8 * _BODY_DOUBLES)).cast("d")
+
+
+def _check_body_view() -> None:
+    """RuntimeError unless :func:`_body_view`'s offsets hold what chipmunk's getters read
+    (a pymunk whose ``cpBody`` is laid out otherwise)."""
+    space, body = pymunk.Space(), pymunk.Body(3.0, 5.0)
+    body.center_of_gravity = (0.7, 0.3)
+    space.add(body)
+    body.angle, body.position = 0.37, (11.5, -2.25)
+    body.velocity, body.angular_velocity = (1.125, -3.5), 0.0625
+    space.step(0.05)
+    view, b = _body_view(body), body._body
+    p, v = _lib.cpBodyGetPosition(b), _lib.cpBodyGetVelocity(b)
+    expected = (p.x, p.y, _lib.cpBodyGetAngle(b), v.x, v.y, _lib.cpBodyGetAngularVelocity(b))
+    read = _read(view)
+    view[10], view[11], view[15] = 0.25, -0.5, 0.125
+    v = _lib.cpBodyGetVelocity(b)
+    written = (v.x, v.y, _lib.cpBodyGetAngularVelocity(b))
+    if read != expected or written != (0.25, -0.5, 0.125):
+        raise RuntimeError(
+            f"pymunk {pymunk.version}: chipmunk's cpBody layout is not the one graincart reads "
+            "(graincart.envs.world._BODY_DOUBLES); use pymunk 7.x"
+        )
+
 
 GRAVITY = 9.81
 """Gravitational acceleration [m/s^2] (normal loads only: the plane is horizontal)."""
@@ -331,22 +367,47 @@ def axis_box(corners: np.ndarray) -> tuple[float, float, float, float]:
     return (*((lo + hi) / 2.0).tolist(), *((hi - lo) / 2.0).tolist())
 
 
-def _gap(points, c, s, tx, ty, box, best: float) -> float:
-    """Smallest of ``best`` and the signed distances from ``points`` (rotated by (c, s),
-    shifted by (tx, ty)) to ``box`` (see :func:`axis_box`) [m]."""
-    cx, cy, hx, hy = box
-    for px, py in points:
-        ex = abs(c * px - s * py + tx - cx) - hx
-        ey = abs(s * px + c * py + ty - cy) - hy
+def _rect_gap(x0, x1, w, c, s, tx, ty, cx, hx, hy, best: float) -> float:
+    """Smallest of ``best`` and the signed distances from the corners (x0 or x1, +-w) of a
+    rectangle, rotated by (c, s) and shifted by (tx, ty), to the box of centre (cx, 0) and
+    half extents (hx, hy) [m]. The products of the corner coordinates are shared between
+    corners (``c * -w == -(c * w)`` exactly); ``hypot(ex, ey) >= max(ex, ey)``, so it is
+    only taken when it can beat ``best``."""
+    cw, sw = c * w, s * w
+    a0, a1, b0, b1 = c * x0, c * x1, s * x0, s * x1
+    for u, v in ((a0 - sw, b0 + cw), (a1 - sw, b1 + cw), (a1 + sw, b1 - cw), (a0 + sw, b0 - cw)):
+        ex = u + tx - cx
+        ex = (ex if ex > 0.0 else -ex) - hx  # abs, without the builtin's call
+        ey = v + ty
+        ey = (ey if ey > 0.0 else -ey) - hy
         if ex > 0.0:
-            d = math.hypot(ex, ey) if ey > 0.0 else ex
+            if ey > 0.0:
+                if ex < best and ey < best:
+                    d = math.hypot(ex, ey)
+                    if d < best:
+                        best = d
+            elif ex < best:
+                best = ex
         elif ey > 0.0:
-            d = ey
-        else:
-            d = ex if ex > ey else ey
-        if d < best:
-            best = d
+            if ey < best:
+                best = ey
+        elif ex > ey:
+            if ex < best:
+                best = ex
+        elif ey < best:
+            best = ey
     return best
+
+
+def _extent(corners: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """(x0, x1, w, centre x, half length, half width) of a rectangle given by its corners,
+    axis-aligned and symmetric about its body x axis: corners (x0 or x1, +-w) [m]."""
+    cx, cy, hx, hy = axis_box(corners)
+    x0, x1, w = float(corners[:, 0].max()), float(corners[:, 0].min()), float(corners[:, 1].max())
+    expected = {(x0, w), (x1, w), (x1, -w), (x0, -w)}
+    if cy != 0.0 or {tuple(p) for p in corners.tolist()} != expected:
+        raise WorldError(f"vehicle outline {corners.tolist()} is not a rectangle (x0 | x1, +-w)")
+    return x0, x1, w, cx, hx, hy
 
 
 class _Clearance:
@@ -361,40 +422,42 @@ class _Clearance:
 
     def __init__(self, vehicles: VehicleSet):
         co = vehicles.combine.outline()
-        self._fixed = tuple(
-            (tuple(map(tuple, r.tolist())), axis_box(r)) for r in (co["body"], co["header"])
-        )
-        self._moving = tuple(
-            (tuple(map(tuple, r.tolist())), axis_box(r), math.hypot(*axis_box(r)[2:]))
-            for r in (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
-        )
+        self._fixed = tuple(_extent(co[k]) for k in ("body", "header"))
+        moving = (vehicles.tractor.outline()["body"], vehicles.cart.outline()["bin"])
+        self._moving = tuple((*_extent(r), math.hypot(*axis_box(r)[2:])) for r in moving)
 
-    def __call__(self, combine, tractor, cart) -> float:
+    def gap(self, combine, tractor, cart) -> float:
         """Smallest gap [m] given (x, y, theta) of each vehicle."""
         xc, yc, tc = combine
         cc, sc = math.cos(tc), math.sin(tc)
-        pairs = []
-        for (x, y, t), (corners, box, radius) in zip((tractor, cart), self._moving, strict=True):
+        pairs, k = [], 0
+        for (x, y, t), m in zip((tractor, cart), self._moving, strict=True):
             c, s = math.cos(t), math.sin(t)
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
             tx, ty = cc * dx + sc * dy, cc * dy - sc * dx  # its origin in the combine frame
-            mx = cr * box[0] - sr * box[1] + tx
-            my = sr * box[0] + cr * box[1] + ty
-            for f_corners, f_box in self._fixed:
-                ex = abs(mx - f_box[0]) - f_box[2]
-                ey = abs(my - f_box[1]) - f_box[3]
-                bound = math.hypot(ex if ex > 0.0 else 0.0, ey if ey > 0.0 else 0.0) - radius
-                pairs.append((bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box))
+            mx, my = cr * m[3] + tx, sr * m[3] + ty  # its centre (its centre y is 0)
+            my = my if my > 0.0 else -my
+            for f in self._fixed:
+                ex, ey = mx - f[3], my - f[5]
+                ex = (ex if ex > 0.0 else -ex) - f[4]
+                # hypot(max(ex, 0), max(ey, 0)) (hypot(e, 0) == e) minus the half diagonal
+                if ex > 0.0:
+                    bound = (math.hypot(ex, ey) if ey > 0.0 else ex) - m[6]
+                else:
+                    bound = (ey if ey > 0.0 else 0.0) - m[6]
+                pairs.append((bound, k, m, f, cr, sr, tx, ty, c, s, dx, dy))
+                k += 1
         # Nearest first; the minimum does not depend on the order among equal bounds.
         pairs.sort()
         best = math.inf
-        for bound, corners, cr, sr, tx, ty, f_box, f_corners, c, s, dx, dy, box in pairs:
+        for bound, _, m, f, cr, sr, tx, ty, c, s, dx, dy in pairs:
             if bound >= best:
                 break
-            best = _gap(corners, cr, sr, tx, ty, f_box, best)
+            best = _rect_gap(m[0], m[1], m[2], cr, sr, tx, ty, f[3], f[4], f[5], best)
             # the combine's corners in the moving body's frame
-            best = _gap(f_corners, cr, -sr, -(c * dx + s * dy), s * dx - c * dy, box, best)
+            tx, ty = -(c * dx + s * dy), s * dx - c * dy
+            best = _rect_gap(f[0], f[1], f[2], cr, -sr, tx, ty, m[3], m[4], m[5], best)
         return best
 
 
@@ -474,12 +537,13 @@ class _Combine:
         """Left the field: at its route end with an empty tank (a crop grid's world)."""
 
     def __getstate__(self):
-        return {k: v for k, v in self.__dict__.items() if k != "cp"}  # cffi pointers: no
+        # cffi pointers and views do not pickle
+        return {k: v for k, v in self.__dict__.items() if k not in ("cp", "view")}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
         if self.body is not None:
-            self.cp = self.body._body
+            self.cp, self.view = self.body._body, _body_view(self.body)
 
 
 class _Cart:
@@ -496,12 +560,13 @@ class _Cart:
         self.distance_m = 0.0
 
     def __getstate__(self):
-        return {k: v for k, v in self.__dict__.items() if k not in ("cp_tractor", "cp_cart")}
+        return {k: v for k, v in self.__dict__.items() if k not in ("tractor_view", "cart_view")}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
         if "tractor" in state:
-            self.cp_tractor, self.cp_cart = self.tractor._body, self.cart_body._body
+            self.tractor_view = _body_view(self.tractor)
+            self.cart_view = _body_view(self.cart_body)
 
 
 class World:
@@ -672,7 +737,7 @@ class World:
             cart_pose, tractor_pose, _ = self._start(track, 0.0, 0.0, 0.0, 0.0)
             if self.start is not None:
                 cart_pose, tractor_pose = self._placed(*self.start)
-            gap = self._clearance(track.pose(track.t_start), tractor_pose, cart_pose)
+            gap = self._clearance.gap(track.pose(track.t_start), tractor_pose, cart_pose)
             if gap <= 0.0:
                 raise WorldError(
                     f"offset={self.offset} puts the tractor or cart {-gap:.2f} m into the "
@@ -726,7 +791,7 @@ class World:
         self.combines = [_Combine(track) for track in self.tracks]
         for unit in self.combines:
             unit.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            unit.cp = unit.body._body
+            unit.cp, unit.view = unit.body._body, _body_view(unit.body)
             shapes = [pymunk.Poly(unit.body, outline[k].tolist()) for k in ("body", "header")]
             shapes[0].collision_type, shapes[1].collision_type = COMBINE_BODY, COMBINE_HEADER
             unit.shapes = shapes
@@ -751,11 +816,17 @@ class World:
                 tractor, cart_body, (-v.hitch_offset, 0.0), (cart.hitch_length, 0.0)
             )
             unit.tractor, unit.cart_body, unit.hitch = tractor, cart_body, hitch
-            unit.cp_tractor, unit.cp_cart = tractor._body, cart_body._body
+            unit.tractor_view, unit.cart_view = _body_view(tractor), _body_view(cart_body)
             bodies.append((tractor, cart_body, shapes))
-        self._inv_m_t = 1.0 / tractor.mass
-        self._inv_i_t = 1.0 / tractor.moment
         self._i_axle_t = tractor.moment + tractor.mass * self._cg**2
+        self._drive_constants = (  # what _drive reads of the world, in one tuple
+            self._cg,
+            self._front_arm,
+            1.0 / tractor.mass,
+            1.0 / tractor.moment,
+            self._dv_max,
+            self._bcx,
+        )
 
         items = [u.body for u in self.combines]
         items += [b for u in self.carts for b in (u.tractor, u.cart_body)]
@@ -775,16 +846,19 @@ class World:
         m = cart.mass_empty_kg + unit.cart_kg
         moment = pymunk.moment_for_box(m, (cart.bin_length, cart.bin_width))
         unit.cart_body.mass, unit.cart_body.moment = m, moment
-        unit.inv_m, unit.inv_i = 1.0 / m, 1.0 / moment
         grip = (1.0 - self.wheel_slip) * self.h
         hitch_load = m * GRAVITY * self._bcx / cart.hitch_length
         front = tr.mass_kg * GRAVITY * TRACTOR_CG_FRACTION
         rear = tr.mass_kg * GRAVITY - front + hitch_load
-        unit.j_cart = MU_LATERAL * grip * (m * GRAVITY - hitch_load)
-        unit.j_rear = MU_LATERAL * grip * rear
-        unit.j_front = MU_LATERAL * grip * front
-        unit.j_wheel = MU_TRACTION * grip * rear / (1.0 if self._car else 2.0)
-        unit.m_drive = tr.mass_kg + m
+        unit.tyres = (  # what _drive reads of the load, in one tuple (one lookup a substep)
+            MU_LATERAL * grip * rear,  # j_rear
+            MU_LATERAL * grip * front,  # j_front
+            MU_TRACTION * grip * rear / (1.0 if self._car else 2.0),  # j_wheel
+            tr.mass_kg + m,  # m_drive
+            1.0 / m,  # the cart's inverse mass
+            1.0 / moment,  # and inverse moment
+            MU_LATERAL * grip * (m * GRAVITY - hitch_load),  # j_cart
+        )
 
     # ------------------------------------------------------------------ episode
     def reset(self, rng: np.random.Generator | int | None = None) -> None:
@@ -828,7 +902,7 @@ class World:
             for body, (x, y, th) in ((unit.cart_body, cart), (unit.tractor, tractor)):
                 body.angle, body.position = th, (x, y)  # the angle turns about the cog: first
                 body.velocity = (speed * math.cos(th), speed * math.sin(th))
-            unit.tr, unit.ka = _read(unit.cp_tractor), _read(unit.cp_cart)
+            unit.tr, unit.ka = _read(unit.tractor_view), _read(unit.cart_view)
             unit.command = (speed, 0.0)
             unit.queue = deque([unit.command] * self.delay_steps)
         for unit in self.combines:
@@ -854,7 +928,7 @@ class World:
             u = self.rng.uniform(-1.0, 1.0, 4) * self.start_perturbation
             cart, tractor, speed = self._start(track, *u.tolist())
             gap = START_CLEARANCE_RADII * v.deviation_radius
-            if self._clearance(pose_c, tractor, cart) >= gap:
+            if self._clearance.gap(pose_c, tractor, cart) >= gap:
                 return cart, tractor, speed
         return self._start(track, 0.0, 0.0, 0.0, 0.0)
 
@@ -976,10 +1050,13 @@ class World:
                 unit.dtau = dtau
                 unit.distance, unit.next_pose = place(unit, dtau)
             for unit in carts:
-                drive(unit, *unit.command)
+                drive(unit)
             step(space, h)
-            for unit in carts:
-                unit.tr, unit.ka = _read(unit.cp_tractor), _read(unit.cp_cart)
+            for unit in carts:  # _read, inlined
+                m = unit.tractor_view
+                unit.tr = m[21], m[22], m[14], m[10], m[11], m[15]
+                m = unit.cart_view
+                unit.ka = m[21], m[22], m[14], m[10], m[11], m[15]
             self.time_s += h
             for unit in combines:
                 unit.pose = unit.next_pose
@@ -1052,28 +1129,32 @@ class World:
         _set_position(b, (x0, y0))
         dx, dy = x1 - x0, y1 - y0
         vx, vy, w = unit.vel = (dx / h, dy / h, (t1 - t0) / h)
-        _set_velocity(b, (vx, vy))
-        _set_spin(b, w)
+        m = unit.view  # its velocity and angular velocity (_body_view)
+        m[10] = vx
+        m[11] = vy
+        m[15] = w
         return math.hypot(dx, dy), pose
 
-    def _drive(self, unit: _Cart, v_cmd: float, turn: float) -> None:
-        """Drive and tyre impulses on a tractor and its cart (see the module docstring).
+    def _drive(self, unit: _Cart) -> None:
+        """Drive and tyre impulses on a tractor and its cart for its command (see the
+        module docstring).
 
         Car-like: the rear wheels push for the speed, then the rear and the steered front
         axle stop sliding sideways (Gauss-Seidel passes). Differential drive: the axle stops
         sliding, the wheels push for the speed and the yaw rate about the axle, and the
         axle stops sliding again, so that it is the pivot of that yaw.
         """
-        cg, car = self._cg, self._car
+        cg, front_arm, inv_m, inv_i, dv_max, bcx = self._drive_constants
+        j_rear, j_front, j_wheel, m_drive, inv_m_k, inv_i_k, j_cart = unit.tyres
+        v_cmd, turn = unit.command
         _, _, th, vx, vy, w = unit.tr
         c, s = math.cos(th), math.sin(th)
-        inv_m, inv_i, j_rear = self._inv_m_t, self._inv_i_t, unit.j_rear
         rx, ry, ns = -cg * c, -cg * s, -s
+        car = self._car
         if not car:
             vx, vy, w = _cancel(vx, vy, w, rx, ry, ns, c, inv_m, inv_i, j_rear)
-        jx, dv_max = v_cmd - (vx * c + vy * s), self._dv_max
-        jx = unit.m_drive * (dv_max if jx > dv_max else -dv_max if jx < -dv_max else jx)
-        j_wheel = unit.j_wheel
+        jx = v_cmd - (vx * c + vy * s)
+        jx = m_drive * (dv_max if jx > dv_max else -dv_max if jx < -dv_max else jx)
         if car:
             jx = j_wheel if jx > j_wheel else -j_wheel if jx < -j_wheel else jx
         else:
@@ -1086,9 +1167,8 @@ class World:
         vx += jx * c * inv_m
         vy += jx * s * inv_m
         if car:
-            fx, fy = self._front_arm * c, self._front_arm * s
+            fx, fy = front_arm * c, front_arm * s
             nx, ny = -math.sin(th + turn), math.cos(th + turn)
-            j_front = unit.j_front
             # _cancel on the rear and the front axle, its lever arms and denominators (the
             # same every pass) computed once: the hottest loop of a step
             rn_r, rn_f = rx * c - ry * ns, fx * ny - fy * nx
@@ -1102,14 +1182,22 @@ class World:
                 vx, vy, w = vx + j * nx * inv_m, vy + j * ny * inv_m, w + rn_f * j * inv_i
         else:
             vx, vy, w = _cancel(vx, vy, w, rx, ry, ns, c, inv_m, inv_i, j_rear)
-        _set_velocity(unit.cp_tractor, (vx, vy))
-        _set_spin(unit.cp_tractor, w)
+        m = unit.tractor_view  # its velocity and angular velocity (_body_view)
+        m[10] = vx
+        m[11] = vy
+        m[15] = w
 
+        # the cart axle: _cancel inlined (the lever arm (rx, ry), the normal (-s, c))
         _, _, th, vx, vy, w = unit.ka
-        c, s, b = math.cos(th), math.sin(th), -self._bcx
-        vx, vy, w = _cancel(vx, vy, w, b * c, b * s, -s, c, unit.inv_m, unit.inv_i, unit.j_cart)
-        _set_velocity(unit.cp_cart, (vx, vy))
-        _set_spin(unit.cp_cart, w)
+        c, s = math.cos(th), math.sin(th)
+        rx, ry, ns = -bcx * c, -bcx * s, -s
+        rn = rx * c - ry * ns
+        j = -((vx - w * ry) * ns + (vy + w * rx) * c) / (inv_m_k + rn * rn * inv_i_k)
+        j = j_cart if j > j_cart else -j_cart if j < -j_cart else j
+        m = unit.cart_view
+        m[10] = vx + j * ns * inv_m_k
+        m[11] = vy + j * c * inv_m_k
+        m[15] = w + rn * j * inv_i_k
 
     def _grain(self, unit: _Combine, distance: float, dtau: float) -> None:
         """Harvest into a combine's tank (by distance, without a crop grid), then run its
@@ -1254,7 +1342,7 @@ class World:
         gaps, fix = [], []
         open_by_unit = self._contacts.open_by_unit
         far = len(self.combines) * len(self.carts) > 1  # the single pair is always measured
-        clearance, least = self._clearance, None
+        clearance, least = self._clearance.gap, None
         for unit in self.combines:
             pose, row = unit.pose, []
             for j, target in enumerate(self.carts):
@@ -1387,11 +1475,13 @@ def _check_starts(cart_starts, n_combines: int) -> tuple:
     return tuple(out)
 
 
-def _read(body) -> tuple[float, float, float, float, float, float]:
-    """(x, y, theta, vx, vy, omega) of a body (its chipmunk pointer): origin, angle,
+def _read(view: memoryview) -> tuple[float, float, float, float, float, float]:
+    """(x, y, theta, vx, vy, omega) of a body (its :func:`_body_view`): origin, angle,
     centre-of-gravity velocity."""
-    p, v = _get_position(body), _get_velocity(body)
-    return p.x, p.y, _get_angle(body), v.x, v.y, _get_spin(body)
+    return view[21], view[22], view[14], view[10], view[11], view[15]
+
+
+_check_body_view()
 
 
 def _to_world(x: float, y: float, theta: float, bx: float, by: float) -> tuple[float, float]:
