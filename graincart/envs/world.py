@@ -427,11 +427,12 @@ class _Clearance:
         self._moving = tuple((*_extent(r), math.hypot(*axis_box(r)[2:])) for r in moving)
 
     def gap(self, combine, tractor, cart) -> float:
-        """Smallest gap [m] given (x, y, theta) of each vehicle."""
-        xc, yc, tc = combine
+        """Smallest gap [m] given (x, y, theta) of each vehicle (the first three entries)."""
+        xc, yc, tc = combine[0], combine[1], combine[2]
         cc, sc = math.cos(tc), math.sin(tc)
         pairs, k = [], 0
-        for (x, y, t), m in zip((tractor, cart), self._moving, strict=True):
+        for pose, m in zip((tractor, cart), self._moving, strict=True):
+            x, y, t = pose[0], pose[1], pose[2]
             c, s = math.cos(t), math.sin(t)
             dx, dy = x - xc, y - yc
             cr, sr = c * cc + s * sc, s * cc - c * sc  # cos, sin of t - tc
@@ -686,6 +687,7 @@ class World:
                 FILL_DISTANCE_HEADER_WIDTHS * c.header_width**2
             )
         self.grain_yield_kg_m2 = _number("grain_yield_kg_m2", grain_yield_kg_m2, 0.0)
+        self._yield_per_m = self.grain_yield_kg_m2 * c.header_width  # [kg/m] of travel
         if harvest_rate_kg_s is not None and not callable(harvest_rate_kg_s):
             harvest_rate_kg_s = _number("harvest_rate_kg_s", harvest_rate_kg_s, 0.0)
         self.harvest_rate_kg_s = harvest_rate_kg_s
@@ -836,6 +838,7 @@ class World:
             shape.friction, shape.elasticity = 0.5, 0.0
         space.add(*items, *shapes)
         self._space = space
+        self._far = len(self.combines) * len(self.carts) > 1  # the single pair: always measured
 
     def _set_cart_mass(self, unit: _Cart) -> None:
         """Cart mass and moment (uniform over the bin) and the tyre impulse bounds for its
@@ -1206,7 +1209,7 @@ class World:
         if self.crop is None:
             rate = self.harvest_rate_kg_s
             if rate is None:
-                harvest = self.grain_yield_kg_m2 * combine.header_width * distance
+                harvest = self._yield_per_m * distance
             else:
                 harvest = (rate(unit.tau) if callable(rate) else rate) * dtau
             room = combine.tank_capacity_kg - unit.tank_kg
@@ -1256,8 +1259,9 @@ class World:
 
     def _discharging(self, unit: _Combine) -> bool:
         """Whether a combine's auger runs now (``on`` and not paused, or ``auto`` flowing)."""
-        running = unit.auger == "running" and not self._auger_paused(unit)
-        return running or (unit.auger == "auto" and unit.flowing)
+        if unit.auger == "running":
+            return not (self.auger_off and self._auger_paused(unit))
+        return unit.auger == "auto" and unit.flowing
 
     def _dump(self) -> None:
         """One substep of every ``dumping`` cart's unload into a truck within reach."""
@@ -1341,7 +1345,7 @@ class World:
         """Clearances and GNSS fixes after a control step."""
         gaps, fix = [], []
         open_by_unit = self._contacts.open_by_unit
-        far = len(self.combines) * len(self.carts) > 1  # the single pair is always measured
+        far = self._far
         clearance, least = self._clearance.gap, None
         for unit in self.combines:
             pose, row = unit.pose, []
@@ -1352,7 +1356,7 @@ class World:
                 elif far and (d := math.hypot(pose[0] - tr[0], pose[1] - tr[1])) > FAR_PAIR_M:
                     gap = d - FAR_PAIR_M / 2.0  # a lower bound on the gap
                 else:
-                    gap = clearance(pose, tr[:3], target.ka[:3])
+                    gap = clearance(pose, tr, target.ka)
                     if open_by_unit[j] > 0 and gap > 0.0:
                         gap = 0.0
                 row.append(gap)
@@ -1399,7 +1403,7 @@ class World:
         else:  # eq. 29
             v_ref = max(abs(v_fwd), _SPEED_EPS * tr.max_speed)
             steer = math.atan(wt * tr.wheelbase / v_ref)
-        xk, yk, tk = target.ka[:3]
+        xk, yk, tk, _, _, _ = target.ka
         c = self.vehicles.combine
         sx, sy = _to_world(xc, yc, tc, c.spout_x, c.spout_y)
         ck, sk = math.cos(tk), math.sin(tk)
