@@ -77,8 +77,10 @@ def _body_view(body: pymunk.Body) -> memoryview:
     """A body's chipmunk struct as doubles (:data:`_BODY_DOUBLES`), read and written in place.
 
     It does what ``cpBodyGet*`` and ``cpBodySetVelocity`` / ``cpBodySetAngularVelocity``
-    do without their calls (each of those releases and takes back the GIL: 4 of 10 us of a
-    step's physics). The setters also wake a sleeping body, and no Space here sleeps."""
+    do without their calls (each of those released and took back the GIL: 32k of the 407k
+    machine instructions of a random GrainCart-v0 step). The setters also wake a sleeping
+    body, and no Space here sleeps. The view is valid while the body lives: it is kept
+    beside it and replaced with it."""
     return memoryview(_ffi.buffer(_ffi.cast("char *", body._body), 8 * _BODY_DOUBLES)).cast("d")
 
 
