@@ -18,11 +18,14 @@ from graincart.bench.harvest import (
     run_harvest,
 )
 from graincart.cli import main
+from graincart.envs.crop import CropGrid
 from graincart.envs.fleet_control import FleetController
 from graincart.envs.fleet_setup import HarvestError, build_fleet
-from graincart.envs.world import wrap_angle
+from graincart.envs.world import Truck, World, wrap_angle
 from graincart.field.boundaries import Field, load_field
 from graincart.field.coverage import CoverageError
+from graincart.field.trajectory import Trajectory
+from graincart.vehicles import preset
 
 
 @pytest.fixture(scope="module")
@@ -215,3 +218,75 @@ def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
     controller._update_calls()
     controller._dispatch()
     assert controller.plans[0].combine == far
+
+
+def lane_world(route_xy, harvested_to_x=940.0, cart_start=(20.0, 25.0, 0.0)):
+    """A combine driving ``route_xy`` (one point a second) [m] with the ground on its auger
+    side (y 4 to 41 m) harvested up to ``harvested_to_x``, one cart staged at ``cart_start``,
+    a truck at the far end; tank half full. (world, controller)."""
+    t = np.arange(float(len(route_xy)))
+    route = Trajectory.from_samples(t, np.asarray(route_xy, float))
+    crop = CropGrid.from_polygon(shapely.box(-20.0, -30.0, 900.0, 40.0), 0.8, 1.0, 20.0)
+    world = World(
+        preset("full-scale"),
+        [route],
+        cart_starts=[cart_start],
+        trucks=[Truck(900.0, 30.0)],
+        crop=crop,
+        unload_start_s=math.inf,
+    )
+    world.reset(0)
+    crop.cut((-40.0, 22.5, 0.0), (harvested_to_x, 22.5, 0.0), 0.0, 18.5)
+    world.combines[0].tank_kg = 0.5 * world.vehicles.combine.tank_capacity_kg
+    return world, FleetController(world, dispatcher="external")
+
+
+def straight_route(seconds=400.0, speed=2.0):
+    t = np.arange(0.0, seconds + 1.0)
+    return np.c_[speed * t, np.zeros_like(t)]
+
+
+def test_the_merge_window_is_open_beside_a_moving_combine_only_on_a_clear_straight():
+    # The rendezvous check at the combine's own track time: open on a straight with the
+    # auger side harvested; shut where the slot runs onto standing crop within the
+    # window, and before a turn.
+    world, controller = lane_world(straight_route(), harvested_to_x=300.0)
+    for _ in range(50):  # moving at 2 m/s: 15 m lead-in is 7.5 s, off the 2 s grid
+        world.step_fleet([(0.0, 0.0)], [1.0])
+    c, seconds = world.combines[0], controller.config.merge_s
+    assert math.hypot(*c.vel[:2]) > 1.5
+    assert controller._window_clear(0, c.tau, seconds)
+    assert controller._window_clear(0, 100.0, seconds)  # slot x 200-240 m: harvested
+    assert not controller._window_clear(0, 140.0, seconds)  # runs onto crop at x 300 m
+    s = 2.0 * np.arange(0.0, 201.0)  # 200 m straight, a left quarter turn of 12 m, on
+    a = np.clip((s - 200.0) / 12.0, 0.0, math.pi / 2)
+    up = np.maximum(s - 200.0 - 6.0 * math.pi, 0.0)
+    turn = np.c_[np.minimum(s, 200.0) + 12.0 * np.sin(a), 12.0 * (1.0 - np.cos(a)) + up]
+    world, controller = lane_world(turn)
+    for _ in range(50):
+        world.step_fleet([(0.0, 0.0)], [1.0])
+    assert controller._window_clear(0, world.combines[0].tau, seconds)
+    assert not controller._window_clear(0, 90.0, seconds)
+
+
+def test_a_cart_merges_beside_a_moving_combine_and_fills_on_the_go_without_contact():
+    # Called to a combine harvesting a straight, the cart waits beside its path ahead, lets
+    # it come by, merges into the slot from its own lane and empties the tank on the go:
+    # the combine never stops, nothing touches, no crop is run over.
+    world, controller = lane_world(straight_route())
+    controller._assign(0, 0)
+    unit, combine = world.carts[0], world.combines[0]
+    stopped, gaps, merged_at = 0.0, [], None
+    while world.time_s < 150.0 and unit.state in ("called", "rendezvous", "unloading"):
+        commands, scales = controller.act()
+        stopped += world.control_dt * (scales[0] == 0.0)
+        world.step_fleet(commands, scales)
+        gaps.append(world.gaps[0][0])
+        if merged_at is None and unit.state == "unloading":
+            merged_at, out = world.time_s, controller.plans[0].merge_out
+    assert merged_at is not None and out >= 0.5 * controller.config.wait_out_m  # from out
+    assert unit.state == "departing"  # the tank emptied
+    assert stopped == 0.0 and combine.idle_s == 0.0
+    assert unit.cart_kg > 0.5 * world.vehicles.combine.tank_capacity_kg
+    assert min(gaps) > controller.config.min_gap_m
+    assert world.state().collisions == 0 and world.crop.crop_run_over_m2 == 0.0

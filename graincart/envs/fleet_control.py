@@ -91,7 +91,7 @@ class FleetConfig:
     no_flow_timeout_s: float = 120.0
     min_gap_m: float = 0.4
     stop_margin_m: float = 5.0
-    wait_out_m: float = 3.0
+    wait_out_m: float = 4.0
     lead_in_m: float = 15.0
     turn_radius_m: float = 8.0
     standing_out_m: float = 0.8
@@ -109,6 +109,8 @@ class FleetConfig:
     creep_m: float = 80.0
     creep_speed_m_s: float = 3.0
     flee_crop_after_s: float = 60.0
+    merge_s: float = 20.0
+    merge_rate_m_s: float = 0.4
 
 
 def c_cap(world: World) -> float:
@@ -281,7 +283,6 @@ class _CartPlan:
         self.stuck_since: float | None = None
         self.creep_from: tuple[float, float] = (math.nan, math.nan)
         self.best_m, self.best_t = math.inf, -math.inf
-        self.travel = 0.0
         self.hold = False
         self.flow_kg = 0.0
         self.flow_t = -math.inf
@@ -296,6 +297,12 @@ class _CartPlan:
         self.turn_failed_at = {False: -math.inf, True: -math.inf}
         """When a turn search failed last, without and with crop allowed (``boxed_in``)."""
         self.turn_path, self.turn_k = None, 0
+        self.wait_tau: float | None = None
+        """Track time of the combine's slot where the cart waits for it to come by [s]."""
+        self.wait_checked = -math.inf
+        self.merge_out = 0.0
+        """How far out of the slot the merging cart's reference still is [m] (0: in it)."""
+        self.depart_out = 0.0
 
 
 class FleetController:
@@ -332,6 +339,12 @@ class FleetController:
         """Multi-point turns started so far (a rig with no room to turn round)."""
         self._wait_check = [(-math.inf, False)] * len(world.combines)
         self._local = self._slot_local()
+        dx, dy = world.offset
+        self._fill_shift_max = math.inf
+        if abs(dy) - 0.5 * v.cart.body_width < 0.5 * v.combine.header_width:
+            front = dx + v.cart.bin_front  # the bin's front at the nominal offset
+            self._fill_shift_max = v.combine.header_rear - self.config.min_gap_m - front
+        """How far forward of the nominal offset the filling cart's axle may go [m]."""
         tractor, cart = v.tractor, v.cart
         wheels = cart.outline()["bin"] * [1.0, cart.body_width / cart.bin_width]
         self._rig_corners = (tractor.outline()["body"], wheels)
@@ -407,10 +420,10 @@ class FleetController:
             hitch = self._hitch(j)
             if v > 0.0 and abs(hitch) > limit and turn * hitch > 0.0:
                 commands[j] = (v, 0.0)  # turning further would jackknife the cart
-        formation = {
+        formation = {  # (a merging cart keeps the shield's margin)
             (j, plan.combine)
             for j, (plan, unit) in enumerate(zip(self.plans, w.carts, strict=True))
-            if unit.state == "unloading"
+            if unit.state == "unloading" and plan.merge_out == 0.0
         }
         commands, scales = self.shield(commands, scales, formation)
         for i, c in enumerate(w.combines):
@@ -831,12 +844,13 @@ class FleetController:
 
     def _slot_at(self, pose, fill: float, back_m: float = 0.0, out_m: float = 0.0):
         """Tractor pose (x, y, theta) of the formation slot beside a combine pose: the cart
-        axle at the offset, moved from the front of the bin to the back as it fills,
-        ``back_m`` behind and ``out_m`` further out [m]."""
+        axle at the offset, moved from the front of the bin to the back as it fills (the
+        bin's front kept ``min_gap_m`` behind the header where it reaches in under the
+        header's width), ``back_m`` behind and ``out_m`` further out [m]."""
         w, v = self.world, self.world.vehicles
         xc, yc, tc = pose
         dx, dy = w.offset
-        dx += (2.0 * fill - 1.0) * 0.3 * v.cart.bin_length - back_m
+        dx += min((2.0 * fill - 1.0) * 0.3 * v.cart.bin_length, self._fill_shift_max) - back_m
         dy += math.copysign(out_m, dy)
         cs, sn = math.cos(tc), math.sin(tc)
         ahead = dx + v.cart.hitch_length + v.hitch_offset
@@ -890,14 +904,14 @@ class FleetController:
         (within ``turn_rad``) and the slot stays clear (see :meth:`_slot_clear`)."""
         c = self.world.combines[i]
         back = lead_m / max(math.hypot(*c.vel[:2]), 1.0)
-        lo, hi = c.track.t_start, c.track.t_end
-        times = np.arange(max(tau0 - back, lo), min(tau1 + seconds, hi) + 1e-9, 2.0)
         nb, ns = math.ceil(back / 2.0), max(1, math.ceil(seconds / 2.0))
+        # The grid holds tau0 (a check at one track time has its start there); samples
+        # before the route's start see the combine at its first pose.
+        times = np.arange(tau0 - 2.0 * nb, min(tau1 + seconds, c.track.t_end) + 1e-9, 2.0)
         if len(times) < nb + ns:
             return np.zeros(0)
-        # Only starts up to tau1 count: no sample after the last one's window is needed (at
-        # tau0 = tau1 often none is: the grid from tau0 - back has no point at tau0).
-        count = int(np.searchsorted(times[nb : len(times) - ns + 1], tau1, side="right"))
+        # Only starts up to tau1 count: no sample after the last one's window is needed.
+        count = int(np.searchsorted(times[nb : len(times) - ns + 1], tau1 + 1e-6, side="right"))
         return self._window_starts(i, times[: nb + ns + count - 1], nb, ns)
 
     def _window_starts(self, i: int, times: np.ndarray, nb: int, ns: int) -> np.ndarray:
@@ -1012,6 +1026,57 @@ class FleetController:
         cfg = self.config
         starts = self._windows(i, tau, tau + cfg.horizon_s, cfg.straight_s, cfg.lead_in_m)
         return float(starts[0]) if starts.size else None
+
+    def _wait_pose(self, j: int, fill: float):
+        """Where cart j waits for its moving combine to come by (x, y, theta), or None: its
+        slot, ``wait_out_m`` further out, at the first track time after the cart's travel
+        from which a cart can merge (:meth:`_clear_tau`). The time is kept (harvesting
+        only clears more ground) until the combine has passed it; none found, it is looked
+        for again every ``retry_s``."""
+        plan, cfg, now = self.plans[j], self.config, self.world.time_s
+        i = plan.combine
+        c = self.world.combines[i]
+        if plan.wait_tau is not None and c.tau > plan.wait_tau + 2.0:
+            plan.wait_tau = None  # it came by (or passed before the cart got there)
+        if plan.wait_tau is None and now - plan.wait_checked >= cfg.retry_s:
+            plan.wait_checked = now
+            lead_s = cfg.lead_in_m / max(math.hypot(*c.vel[:2]), 1.0)  # its straight run in
+            plan.wait_tau = self._clear_tau(i, c.tau + self._travel_s(j, i) + lead_s)
+        if plan.wait_tau is None:
+            return None
+        return self._slot_at(c.track.pose(plan.wait_tau), fill, 0.0, cfg.wait_out_m)
+
+    def _merge(self, j: int, fill: float) -> tuple[float, float] | None:
+        """Cart j's command while it merges beside its moving combine, or None (abort: it
+        drops back) once the slot ahead is no longer clear for ``peel_s`` (it stands while
+        the combine does). It tracks the slot ``merge_out`` further out (its own lane,
+        where it started), closing the gap along no faster than it can brake (half its
+        acceleration); the reference steps in at ``merge_rate_m_s`` while the cart rides
+        level with it (within 1 m and 0.3 m/s), no other rig within ``cart_keepout_m`` in
+        front, and its clearance from the combine is over ``min_gap_m`` + 0.1 m; it
+        steps back out while the clearance is under ``min_gap_m``."""
+        w, plan, cfg = self.world, self.plans[j], self.config
+        i, unit = plan.combine, w.carts[j]
+        c = w.combines[i]
+        if not self._window_clear(i, c.tau, cfg.peel_s, 0.0):
+            return None
+        ref, v_ref, w_ref = self._slot(i, fill, out_m=plan.merge_out)
+        if v_ref < 0.2:
+            return 0.0, 0.0  # it stands (held): so does the cart, out of its way
+        x, y, th = unit.tr[:3]
+        ahead = math.cos(ref[2]) * (ref[0] - x) + math.sin(ref[2]) * (ref[1] - y)
+        speed = unit.tr[3] * math.cos(th) + unit.tr[4] * math.sin(th)
+        step, gap = cfg.merge_rate_m_s * w.control_dt, w.gaps[i][j]
+        if gap < cfg.min_gap_m:  # clearance shrinking: back out
+            plan.merge_out = min(plan.merge_out + step, cfg.wait_out_m + 1.5)
+        elif gap > cfg.min_gap_m + 0.1 and abs(ahead) < 1.0 and abs(speed - v_ref) < 0.3:
+            others = (k for k in range(len(w.carts)) if k != j)
+            if not any(self._ahead(j, k, cfg.cart_keepout_m) for k in others):
+                plan.merge_out = max(plan.merge_out - step, 0.0)
+        v, omega = samson_control(unit.tr[:3], ref, v_ref, w_ref, self.gains)
+        brake = 0.5 * w.vehicles.tractor.max_accel
+        v = min(float(v), v_ref + math.sqrt(2.0 * brake * max(ahead, 0.0)))
+        return self._command(v, float(omega))
 
     def _plan_aligned(self, j: int, goal) -> bool:
         """A path to ``goal`` (x, y, theta) whose last ``lead_in_m`` run straight along
@@ -1308,11 +1373,16 @@ class FleetController:
             if standing:
                 ready = self._standing_clear(c.pose)
             else:
-                ready = self._window_clear(i, c.tau, 8.0)
+                ready = self._window_clear(i, c.tau, cfg.merge_s)
             if close and aligned and ready:
                 self._set(j, "unloading")
                 w.set_auger(i, "auto")
-                return self._follow_slot(j, slot, v_ref, w_ref)
+                plan.wait_tau = None
+                if standing:
+                    return self._follow_slot(j, slot, v_ref, w_ref)
+                outward = across * math.copysign(1.0, w.offset[1])
+                plan.merge_out = min(max(outward, 0.0), cfg.wait_out_m + 1.5)
+                return self._merge(j, fill) or (0.0, 0.0)
             behind = self._slot_at(c.pose, fill, cfg.approach_m)
             if plan.path is None or now - plan.planned_at > cfg.replan_s:
                 wait = None
@@ -1320,11 +1390,7 @@ class FleetController:
                     if self._standing_clear(c.pose):
                         wait = behind
                 else:  # wait beside its path ahead, out of its way, and let it come by
-                    travel = self._travel_s(j, i) if plan.path is None else plan.travel
-                    tau = self._clear_tau(i, c.tau + travel)
-                    if tau is not None:
-                        wait = self._slot_at(c.track.pose(tau), fill, 0.0, cfg.wait_out_m)
-                    plan.travel = travel
+                    wait = self._wait_pose(j, fill)
                 if wait is None:
                     plan.path = plan.goal = None
                 elif plan.goal is None or math.dist(plan.goal[:2], wait[:2]) > cfg.replan_m:
@@ -1335,7 +1401,6 @@ class FleetController:
             if out is None:
                 if standing:
                     return self._approach(j, slot)
-                plan.travel = max(plan.travel - cfg.replan_s, 0.0)
                 return 0.0, 0.0
             return out
         if state == "unloading":
@@ -1345,15 +1410,20 @@ class FleetController:
             if unit.cart_kg > plan.flow_kg or plan.flow_t < plan.since:
                 plan.flow_kg, plan.flow_t = unit.cart_kg, now
             stuck = now - plan.flow_t > cfg.no_flow_timeout_s  # no grain: give up, try again
-            if not plan.hold and not self._window_clear(i, c.tau, cfg.peel_s, 0.0):
+            merging = plan.merge_out > 0.0
+            command = self._merge(j, fill) if merging else None
+            if not merging and not plan.hold and not self._window_clear(i, c.tau, cfg.peel_s, 0.0):
                 plan.hold = True  # unload it standing before its turn or standing crop
-            if fill >= cfg.depart_fill or empty or stuck:
+            if fill >= cfg.depart_fill or empty or stuck or (merging and command is None):
                 plan.hold = False
                 w.set_auger(i, "off")
                 self._set(j, "departing")
                 xc, yc, tc = c.pose
                 plan.frame = (xc, yc, tc, math.hypot(*c.vel[:2]))
+                plan.depart_out, plan.merge_out = plan.merge_out, 0.0  # (an aborted merge)
                 state = "departing"
+            elif merging:
+                return command
             else:
                 w.set_auger(i, "auto")
                 stopping = (c.tank_kg >= 0.97 * c_cap(w) and not c.flowing) or (
@@ -1391,9 +1461,9 @@ class FleetController:
                 dx, dy = w.offset
                 v = w.vehicles
                 if v0 > 0.2:  # drop back (at 0.7 of its speed) in its slot's lane
-                    speed, out = 0.7 * v0, 0.0
+                    speed, out = 0.7 * v0, plan.depart_out
                 else:  # beside a standing combine: straight on past its header
-                    speed, out = 1.5, cfg.standing_out_m
+                    speed, out = 1.5, max(cfg.standing_out_m, plan.depart_out)
                 ahead = dx + v.cart.hitch_length + v.hitch_offset + speed * t
                 dy += math.copysign(out, dy)
                 cs, sn = math.cos(tc), math.sin(tc)
