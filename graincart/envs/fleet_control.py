@@ -997,8 +997,9 @@ class FleetController:
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
         and its tank is past ``hold_fill``, or past ``wait_fill`` and would be full (at its
-        mean intake per track second) before the next place ahead where one can (checked
-        every 5 s)."""
+        mean intake per track second) before the next place ahead where one can; not while
+        a cart waits ahead for it that it reaches in 0.8 of that time (checked every 5
+        s)."""
         w, c, cfg = self.world, self.world.combines[i], self.config
         checked, verdict = self._wait_check[i]
         if w.time_s - checked < 5.0:
@@ -1016,6 +1017,13 @@ class FleetController:
                     times.size and self._standing_clear_all(self._track_poses(i, times)).any()
                 )
                 verdict = not reachable and end < c.track.t_end
+            waits = [  # a cart waiting ahead for it that it reaches with room to spare
+                p.wait_tau
+                for p, u in zip(self.plans, w.carts, strict=True)
+                if p.combine == i and u.state == "rendezvous" and p.wait_tau is not None
+            ]
+            if verdict and waits and min(waits) - c.tau < 0.8 * room_s:
+                verdict = False
         self._wait_check[i] = (w.time_s, verdict)
         return verdict
 
@@ -1380,8 +1388,8 @@ class FleetController:
                 plan.wait_tau = None
                 if standing:
                     return self._follow_slot(j, slot, v_ref, w_ref)
-                outward = across * math.copysign(1.0, w.offset[1])
-                plan.merge_out = min(max(outward, 0.0), cfg.wait_out_m + 1.5)
+                outward = across * math.copysign(1.0, w.offset[1])  # (>= 1 m: clear of the header)
+                plan.merge_out = min(max(outward, 1.0), cfg.wait_out_m + 1.5)
                 return self._merge(j, fill) or (0.0, 0.0)
             behind = self._slot_at(c.pose, fill, cfg.approach_m)
             if plan.path is None or now - plan.planned_at > cfg.replan_s:
@@ -1393,7 +1401,11 @@ class FleetController:
                     wait = self._wait_pose(j, fill)
                 if wait is None:
                     plan.path = plan.goal = None
-                elif plan.goal is None or math.dist(plan.goal[:2], wait[:2]) > cfg.replan_m:
+                elif (
+                    plan.path is None
+                    or plan.goal is None
+                    or math.dist(plan.goal[:2], wait[:2]) > cfg.replan_m
+                ):
                     self._plan_aligned(j, wait)
             if plan.path is None:
                 return (0.0, 0.0)
