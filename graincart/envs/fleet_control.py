@@ -1380,8 +1380,8 @@ class FleetController:
             standing = v_ref < 0.2
             if standing:
                 ready = self._standing_clear(c.pose)
-            else:
-                ready = self._window_clear(i, c.tau, cfg.merge_s)
+            else:  # (and the time to catch up from behind, at about 3 m/s more than it)
+                ready = self._window_clear(i, c.tau, cfg.merge_s + max(-along, 0.0) / 3.0)
             if close and aligned and ready:
                 self._set(j, "unloading")
                 w.set_auger(i, "auto")
@@ -1474,6 +1474,8 @@ class FleetController:
                 v = w.vehicles
                 if v0 > 0.2:  # drop back (at 0.7 of its speed) in its slot's lane
                     speed, out = 0.7 * v0, plan.depart_out
+                elif plan.depart_out > 0.0:  # a merge given up by a standing combine: back
+                    return self._reverse(j) if self._can_reverse(j) else (0.0, 0.0)
                 else:  # beside a standing combine: straight on past its header
                     speed, out = 1.5, max(cfg.standing_out_m, plan.depart_out)
                 ahead = dx + v.cart.hitch_length + v.hitch_offset + speed * t
