@@ -1472,16 +1472,24 @@ class FleetController:
                 xc, yc, tc, v0 = plan.frame
                 dx, dy = w.offset
                 v = w.vehicles
-                if v0 > 0.2:  # drop back (at 0.7 of its speed) in its slot's lane
+                cs, sn = math.cos(tc), math.sin(tc)
+                if v0 > 0.2:  # drop back (at 0.7 of its speed) in its slot's lane, and
+                    # never past where the combine's slot is less that drop (it may stop)
+                    c = w.combines[i]
+                    moved = cs * (c.pose[0] - xc) + sn * (c.pose[1] - yc)
                     speed, out = 0.7 * v0, plan.depart_out
+                    run = min(speed * t, moved - 0.3 * v0 * t)
                 elif plan.depart_out > 0.0:  # a merge given up by a standing combine: back
                     return self._reverse(j) if self._can_reverse(j) else (0.0, 0.0)
                 else:  # beside a standing combine: straight on past its header
                     speed, out = 1.5, max(cfg.standing_out_m, plan.depart_out)
-                ahead = dx + v.cart.hitch_length + v.hitch_offset + speed * t
+                    run = speed * t
+                ahead = dx + v.cart.hitch_length + v.hitch_offset + run
                 dy += math.copysign(out, dy)
-                cs, sn = math.cos(tc), math.sin(tc)
                 ref = (xc + cs * ahead - sn * dy, yc + sn * ahead + cs * dy, tc)
+                x, y = unit.tr[:2]
+                if cs * (ref[0] - x) + sn * (ref[1] - y) < -1.0 and self._can_reverse(j):
+                    return self._reverse(j)  # the combine stopped: back to behind its slot
                 return self._track(unit.tr[:3], ref, speed, 0.0)
         if state == "to_truck":
             truck = w.trucks[plan.truck]
