@@ -284,6 +284,7 @@ class _CartPlan:
         self.creep_from: tuple[float, float] = (math.nan, math.nan)
         self.best_m, self.best_t = math.inf, -math.inf
         self.hold = False
+        self.hold_since = -math.inf
         self.flow_kg = 0.0
         self.flow_t = -math.inf
         self.turning_at = -math.inf
@@ -403,10 +404,10 @@ class FleetController:
                 commands[j] = back
         scales = [1.0] * len(w.combines)
         served = set()
-        for plan, unit in zip(self.plans, w.carts, strict=True):
+        for j, (plan, unit) in enumerate(zip(self.plans, w.carts, strict=True)):
             if unit.state == "unloading":
                 served.add(plan.combine)
-                if plan.hold:
+                if plan.hold and self._dropped_back(j):
                     scales[plan.combine] = 0.0
         for i, c in enumerate(w.combines):
             self.waiting[i] = i not in served and c.state != "done" and self._must_wait(i)
@@ -430,6 +431,19 @@ class FleetController:
             if scales[i] == 0.0 and c.state != "done" and not c.held:
                 self.stop_s[i] += w.control_dt
         return commands, scales
+
+    def _dropped_back(self, j: int) -> bool:
+        """Whether cart j, unloading, may have its combine stopped (``hold``): its tractor
+        ``stop_margin_m`` - 1.5 m behind the slot (it drops back first: a combine stops at
+        once, a cart brakes at ``max_accel``), the combine standing already, or 6 s gone."""
+        w, plan = self.world, self.plans[j]
+        c = w.combines[plan.combine]
+        if math.hypot(*c.vel[:2]) < 0.2 or w.time_s - plan.hold_since > 6.0:
+            return True
+        x, y, th = self._slot_at(c.pose, w.carts[j].cart_kg / w.vehicles.cart.capacity_kg)
+        tr = w.carts[j].tr
+        behind = math.cos(th) * (x - tr[0]) + math.sin(th) * (y - tr[1])
+        return behind > self.config.stop_margin_m - 1.5
 
     def _hitch(self, j: int) -> float:
         """Cart j's hitch angle, tractor heading minus cart heading [rad]."""
@@ -1426,6 +1440,7 @@ class FleetController:
             command = self._merge(j, fill) if merging else None
             if not merging and not plan.hold and not self._window_clear(i, c.tau, cfg.peel_s, 0.0):
                 plan.hold = True  # unload it standing before its turn or standing crop
+                plan.hold_since = now
             if fill >= cfg.depart_fill or empty or stuck or (merging and command is None):
                 plan.hold = False
                 w.set_auger(i, "off")
@@ -1439,7 +1454,7 @@ class FleetController:
             else:
                 w.set_auger(i, "auto")
                 stopping = (c.tank_kg >= 0.97 * c_cap(w) and not c.flowing) or (
-                    c.tau + cfg.peel_s > c.track.t_end
+                    c.tau + cfg.peel_s > c.track.t_end or plan.hold
                 )
                 moving = math.hypot(*c.vel[:2]) > 0.2
                 back = cfg.stop_margin_m if stopping and moving else 0.0
