@@ -145,29 +145,3 @@ def test_a_formation_pair_is_kept_only_from_touching():
     inward = [(2.0, -0.4), (0.0, 0.0)]  # steering into it: braked even in formation
     commands, _ = shield(inward, [1.0], formation={(0, 0)})
     assert commands[0][0] == 0.0 and shield.braked == {0: 0}
-
-
-def test_an_escape_never_reverses_a_bent_rig_into_a_jackknife():
-    # A rig whose hitch is bent 0.9 rad: in the physics a straight reverse folds it further
-    # (past the share of the limit the shield allows), driving on straightens it. The
-    # shield's hitch check, on its own rollout, refuses the first and allows the second.
-    world = World(
-        preset("full-scale"),
-        [straight(y0=-300.0)],
-        cart_starts=((0.0, 0.0, 0.0),),
-        unload_start_s=math.inf,
-    )
-    world.reset(0)
-    unit = world.carts[0]
-    while abs(unit.tr[2] - unit.ka[2]) < 0.9:  # turn on the spot: the cart stays behind
-        world.step_fleet([(0.5, 0.6)], [0.0])
-    for _ in range(10):
-        world.step_fleet([(0.0, 0.0)], [0.0])
-    shield = CollisionShield(world)
-    back, on = shield._rig_poses(0, (-1.0, 0.0)), shield._rig_poses(0, (1.0, 0.0))
-    assert not shield._hitch_ok(back) and shield._hitch_ok(on)
-    phi0 = abs(unit.tr[2] - unit.ka[2])
-    for _ in range(30):  # 3 s straight back in the physics
-        world.step_fleet([(-1.0, 0.0)], [0.0])
-    assert abs(unit.tr[2] - unit.ka[2]) > phi0 + 0.1
-    assert abs(unit.tr[2] - unit.ka[2]) > 0.7 * world.vehicles.max_hitch

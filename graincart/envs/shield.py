@@ -66,8 +66,7 @@ class CollisionShield:
     """Stops the vehicles whose commands would bring them within ``margin_m`` [m] of another
     in the next ``horizon_s`` [s], sampled every ``step_s`` [s] (see the module docstring);
     a cart braked ``escape_after_s`` [s] for a vehicle that stands too creeps ``escape_m``
-    [m] away where a move opens the gap (its hitch angle kept within ``hitch_share`` of its
-    limit), and
+    [m] away where a move opens the gap, and
     a combine held ``release_after_s`` [s] (a deadlock no escape resolved) goes on for
     ``release_s`` [s]. Vehicles are numbered combines first, then carts."""
 
@@ -81,7 +80,6 @@ class CollisionShield:
         escape_m: float = 4.0,
         release_after_s: float = 120.0,
         release_s: float = 30.0,
-        hitch_share: float = 0.7,
     ):
         v = world.vehicles
         self.world, self.margin_m, self.step_s = world, margin_m, step_s
@@ -112,7 +110,6 @@ class CollisionShield:
         self._reach_rig = v.cart.hitch_length + v.hitch_offset
         self._reach_rig += max(float(np.hypot(*(abs(b[:2]) + b[2:]))) for b in self._boxes_rig)
         self._speed_combine = v.combine.max_speed
-        self._hitch_limit = hitch_share * v.max_hitch
         self.overrides = 0
         """Commands the shield has overridden so far (a cart braked or a combine held)."""
         self._formation: set[tuple[int, int]] = set()
@@ -346,11 +343,7 @@ class CollisionShield:
             unit = self.world.carts[j]
             trial = {**poses, n_c + j: self._rig_poses(j, move)}
             mine = [p for p in checked if n_c + j in p]
-            if (
-                math.dist(unit.tr[:2], start) >= self.escape_m
-                or self._conflicts(mine, trial)
-                or not self._hitch_ok(trial[n_c + j])
-            ):
+            if math.dist(unit.tr[:2], start) >= self.escape_m or self._conflicts(mine, trial):
                 del self._escaping[j]
             else:
                 commands[j], poses[n_c + j] = move, trial[n_c + j]  # go on with the escape
@@ -365,18 +358,11 @@ class CollisionShield:
                 self._escape(j, checked, poses, commands)  # both stand: creep out of the way
         return commands, scales
 
-    def _hitch_ok(self, path: np.ndarray) -> bool:
-        """Whether a rig's rollout (2, K + 1, 3) keeps its hitch angle within
-        ``hitch_share`` of the limit, or no further from straight than it is now (a straight
-        reverse with the hitch bent folds the rig up: jackknife)."""
-        phi = np.abs(np.angle(np.exp(1j * (path[0, :, 2] - path[1, :, 2]))))
-        return bool(phi[1:].max() <= max(self._hitch_limit, phi[0] + 1e-9))
-
     def _escape(self, j: int, pairs, poses, commands) -> None:
         """Give braked cart j the first of the escape moves (straight back, straight on,
         or on at full lock either way, slowly) that conflicts with nothing (see
-        :meth:`_conflicts`), keeps its tractor and cart off standing crop and holes and its
-        hitch from folding (:meth:`_hitch_ok`); it keeps standing if none does."""
+        :meth:`_conflicts`) and keeps its tractor and cart off standing crop and holes; it
+        keeps standing if none does."""
         w = self.world
         k = len(w.combines) + j
         mine = [pair for pair in pairs if k in pair]
@@ -387,11 +373,7 @@ class CollisionShield:
         crop = w.crop
         for move in moves:
             off_crop = crop is None or crop.free_points(paths[move][:, :, :2].reshape(-1, 2)).all()
-            if (
-                off_crop
-                and self._hitch_ok(paths[move])
-                and not self._conflicts(mine, {**poses, k: paths[move]})
-            ):
+            if off_crop and not self._conflicts(mine, {**poses, k: paths[move]}):
                 break
         else:
             return
