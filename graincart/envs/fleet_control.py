@@ -1012,8 +1012,8 @@ class FleetController:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
         and its tank is past ``hold_fill``, or past ``wait_fill`` and would be full (at its
         mean intake per track second) before the next place ahead where one can; not while
-        a cart stands at its wait point ahead (:meth:`_wait_pose`) that it reaches in half
-        that time (checked every 5 s)."""
+        a cart waits ahead for it that it reaches in 0.8 of that time (checked every 5
+        s)."""
         w, c, cfg = self.world, self.world.combines[i], self.config
         checked, verdict = self._wait_check[i]
         if w.time_s - checked < 5.0:
@@ -1031,16 +1031,12 @@ class FleetController:
                     times.size and self._standing_clear_all(self._track_poses(i, times)).any()
                 )
                 verdict = not reachable and end < c.track.t_end
-            waits = [  # a cart standing at its wait point ahead, reached with room to spare
+            waits = [  # a cart waiting ahead for it that it reaches with room to spare
                 p.wait_tau
                 for p, u in zip(self.plans, w.carts, strict=True)
-                if p.combine == i
-                and u.state == "rendezvous"
-                and p.wait_tau is not None
-                and p.goal is not None
-                and math.dist(p.goal[:2], u.tr[:2]) < 5.0
+                if p.combine == i and u.state == "rendezvous" and p.wait_tau is not None
             ]
-            if verdict and waits and min(waits) - c.tau < 0.5 * room_s:
+            if verdict and waits and min(waits) - c.tau < 0.8 * room_s:
                 verdict = False
         self._wait_check[i] = (w.time_s, verdict)
         return verdict
