@@ -304,6 +304,7 @@ class _CartPlan:
         self.merge_out = 0.0
         """How far out of the slot the merging cart's reference still is [m] (0: in it)."""
         self.depart_out = 0.0
+        """How far out of the slot the departing cart drops back [m] (a given-up merge's)."""
 
 
 class FleetController:
