@@ -984,6 +984,21 @@ class FleetController:
         lead = self.config.lead_in_m if lead_m is None else lead_m
         return self._windows(i, tau, tau, seconds, lead).size > 0
 
+    def _lane_clear(self, i: int, out_m: float, behind_m: float, seconds: float) -> bool:
+        """Whether the slot's wheels ``out_m`` further out than the slot of combine i (a
+        merging cart's own lane) are off standing crop and holes from ``behind_m`` behind
+        the combine's place now to ``seconds`` of track after it (the slot check covers
+        the slot only) [m, s]."""
+        c = self.world.combines[i]
+        back = behind_m / max(math.hypot(*c.vel[:2]), 1.0)
+        lo, hi = c.track.t_start, c.track.t_end
+        times = np.arange(max(c.tau - back, lo), min(c.tau + seconds, hi) + 1e-9, 1.0)
+        poses = self._track_poses(i, times)
+        side = math.copysign(out_m, self.world.offset[1])
+        poses[:, 0] -= side * np.sin(poses[:, 2])
+        poses[:, 1] += side * np.cos(poses[:, 2])
+        return bool(self._slot_clear(poses).all())
+
     def _approach_poses(self, poses: np.ndarray) -> np.ndarray:
         """(n * 5, 3) each combine pose (n, 3) and four more up to ``approach_m`` behind it."""
         backs = np.linspace(0.0, self.config.approach_m, 5)
@@ -1411,10 +1426,14 @@ class FleetController:
             aligned = abs(wrap_angle(th - tc)) < 0.4
             close = -2.0 * cfg.approach_m < along < 1.0 and abs(across) < cfg.wait_out_m + 1.5
             standing = v_ref < 0.2
+            outward = across * math.copysign(1.0, w.offset[1])  # (>= 1 m: clear of the header)
+            merge_out = min(max(outward, 1.0), cfg.wait_out_m + 1.5)
             if standing:
                 ready = self._standing_clear(c.pose)
             else:  # (and the time to catch up from behind, at about 3 m/s more than it)
-                ready = self._window_clear(i, c.tau, cfg.merge_s + max(-along, 0.0) / 3.0)
+                catch_up = max(-along, 0.0) / 3.0
+                ready = close and aligned and self._window_clear(i, c.tau, cfg.merge_s + catch_up)
+                ready = ready and self._lane_clear(i, merge_out, max(-along, 0.0), cfg.merge_s)
             if close and aligned and ready:
                 plan.turn = None
                 self._set(j, "unloading")
@@ -1422,8 +1441,7 @@ class FleetController:
                 plan.wait_tau = None
                 if standing:
                     return self._follow_slot(j, slot, v_ref, w_ref)
-                outward = across * math.copysign(1.0, w.offset[1])  # (>= 1 m: clear of the header)
-                plan.merge_out = min(max(outward, 1.0), cfg.wait_out_m + 1.5)
+                plan.merge_out = merge_out
                 return self._merge(j, fill) or (0.0, 0.0)
             behind = self._slot_at(c.pose, fill, cfg.approach_m)
             if plan.path is None or now - plan.planned_at > cfg.replan_s:
