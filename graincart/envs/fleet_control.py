@@ -1229,15 +1229,18 @@ class FleetController:
             target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
             a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
             goal = (*path[target], math.atan2(b[1] - a[1], b[0] - a[0]))
-        if boxed_in:  # turn round where it stands, to face its path
-            x, y = unit.tr[:2]
-            goal = (x, y, math.atan2(path[target][1] - y, path[target][0] - x))
         start = (*unit.tr[:3], unit.ka[2])
         free, open_ground = self._turn_ground(j)
-        if boxed_in:  # over crop, within 3 turning radii of where it stands
+        on_free = bool(free(np.asarray([unit.tr[:2]], float))[0])
+        if boxed_in and on_free:  # turn round where it stands, to face its path
+            x, y = unit.tr[:2]
+            goal = (x, y, math.atan2(path[target][1] - y, path[target][0] - x))
+        # (standing in the crop, no turn ends on free ground there: onto its path instead)
+        if boxed_in:  # over crop, within 3 turning radii of where it stands (or its goal)
+            reach_m = max(3.0, math.dist(unit.tr[:2], goal[:2]) / cfg.turn_radius_m + 1.0)
 
             def near(pts: np.ndarray) -> np.ndarray:
-                reach = 3.0 * cfg.turn_radius_m
+                reach = reach_m * cfg.turn_radius_m
                 return open_ground(pts) & (np.hypot(*(pts - unit.tr[:2]).T) <= reach)
 
             turn = plan_turn(self._rig, start, goal, free, 400.0, open_ground=near)
