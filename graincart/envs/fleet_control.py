@@ -574,7 +574,7 @@ class FleetController:
     def _flee(self, j: int) -> tuple[float, float] | None:
         """Drive away, square to its heading, from a moving combine whose next 12 s pass
         within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
-        is behind or over standing crop, else standing, and over the crop after
+        is behind or over standing crop, else standing, and over the crop at 1.5 m/s after
         ``flee_crop_after_s``: the shield holds the combine meanwhile, and would let it go
         on after ``release_after_s``); None if none does."""
         w, unit = self.world, self.world.carts[j]
@@ -612,7 +612,10 @@ class FleetController:
                     if plan.flee_stand_since is None:
                         plan.flee_stand_since = now
                     if ahead and now - plan.flee_stand_since >= self.config.flee_crop_after_s:
-                        return out  # the combine held that long: over the crop, not into it
+                        # the combine held that long: over the crop (slowly, no further than
+                        # out of its way), not into it
+                        slow = min(v, 1.5)
+                        return self._command(slow, slow * 2.0 * math.sin(alpha) / 10.0)
                     return 0.0, 0.0  # no way out off the crop: stand (the shield holds it)
         self.plans[j].flee_stand_since = None
         return None
