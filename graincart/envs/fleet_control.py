@@ -1419,7 +1419,7 @@ class FleetController:
             state = "rendezvous"
         if state == "rendezvous" and now - plan.since > cfg.rendezvous_timeout_s:
             plan.combine, plan.path, plan.goal = None, None, None  # give the call back
-            self._set(j, "staged")
+            self._set(j, "returning")  # (free again: not left standing where it gave up)
             return 0.0, 0.0
         if state == "rendezvous":
             i = plan.combine
