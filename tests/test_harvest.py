@@ -323,24 +323,3 @@ def test_a_cart_merges_beside_a_moving_combine_and_fills_on_the_go_without_conta
     assert unit.cart_kg > 0.5 * world.vehicles.combine.tank_capacity_kg
     assert min(gaps) > controller.config.min_gap_m
     assert world.state().collisions == 0 and world.crop.crop_run_over_m2 == 0.0
-
-
-def test_a_boxed_in_cart_standing_in_the_crop_turns_back_onto_its_path():
-    # A cart that had to leave over the crop stands in it, its path on harvested ground
-    # behind it: the least-crop turn search aims at its path (a turn round where it stands
-    # could never end on free ground there), and the turn found ends on it.
-    field = Field(shapely.box(0.0, 0.0, 300.0, 160.0), "", (0.0, 0.0), "box 300 x 160 m", ())
-    world = build_fleet(field, combines=1, carts=1, seed=0).world
-    world.cart_starts = ((150.0, 80.0, 0.0),)
-    world.reset(0)
-    controller = FleetController(world)
-    world.crop.cut((90.0, 80.0, 0.0), (138.0, 80.0, 0.0), 0.0, 12.0)  # a lane behind it
-    plan = controller.plans[0]
-    plan.path = np.c_[np.arange(136.0, 94.0, -2.0), np.full(21, 80.0)]
-    plan.progress = 0
-    assert not world.crop.free_points(np.array([world.carts[0].tr[:2]])).all()
-    assert controller._turn_round(0, 0, boxed_in=True) is not None
-    turn = plan.turn
-    assert turn is not None and turn.moves
-    end = turn.poses[-1]
-    assert world.crop.free_points(np.array([end[:2]])).all()  # back on harvested ground

@@ -574,7 +574,7 @@ class FleetController:
     def _flee(self, j: int) -> tuple[float, float] | None:
         """Drive away, square to its heading, from a moving combine whose next 12 s pass
         within ``combine_keepout_m`` of cart j's tractor or cart (backing off if the way out
-        is behind or over standing crop, else standing, and over the crop at 1.5 m/s after
+        is behind or over standing crop, else standing, and over the crop after
         ``flee_crop_after_s``: the shield holds the combine meanwhile, and would let it go
         on after ``release_after_s``); None if none does."""
         w, unit = self.world, self.world.carts[j]
@@ -612,10 +612,7 @@ class FleetController:
                     if plan.flee_stand_since is None:
                         plan.flee_stand_since = now
                     if ahead and now - plan.flee_stand_since >= self.config.flee_crop_after_s:
-                        # the combine held that long: over the crop (slowly, no further than
-                        # out of its way), not into it
-                        slow = min(v, 1.5)
-                        return self._command(slow, slow * 2.0 * math.sin(alpha) / 10.0)
+                        return out  # the combine held that long: over the crop, not into it
                     return 0.0, 0.0  # no way out off the crop: stand (the shield holds it)
         self.plans[j].flee_stand_since = None
         return None
@@ -1232,18 +1229,15 @@ class FleetController:
             target = min(k + int(np.searchsorted(along, 2.0 * cfg.turn_radius_m)), len(path) - 1)
             a, b = path[max(target - 2, 0)], path[min(target + 2, len(path) - 1)]
             goal = (*path[target], math.atan2(b[1] - a[1], b[0] - a[0]))
-        start = (*unit.tr[:3], unit.ka[2])
-        free, open_ground = self._turn_ground(j)
-        on_free = bool(free(np.asarray([unit.tr[:2]], float))[0])
-        if boxed_in and on_free:  # turn round where it stands, to face its path
+        if boxed_in:  # turn round where it stands, to face its path
             x, y = unit.tr[:2]
             goal = (x, y, math.atan2(path[target][1] - y, path[target][0] - x))
-        # (standing in the crop, no turn ends on free ground there: onto its path instead)
-        if boxed_in:  # over crop, within 3 turning radii of where it stands (or its goal)
-            reach_m = max(3.0, math.dist(unit.tr[:2], goal[:2]) / cfg.turn_radius_m + 1.0)
+        start = (*unit.tr[:3], unit.ka[2])
+        free, open_ground = self._turn_ground(j)
+        if boxed_in:  # over crop, within 3 turning radii of where it stands
 
             def near(pts: np.ndarray) -> np.ndarray:
-                reach = reach_m * cfg.turn_radius_m
+                reach = 3.0 * cfg.turn_radius_m
                 return open_ground(pts) & (np.hypot(*(pts - unit.tr[:2]).T) <= reach)
 
             turn = plan_turn(self._rig, start, goal, free, 400.0, open_ground=near)
@@ -1419,7 +1413,7 @@ class FleetController:
             state = "rendezvous"
         if state == "rendezvous" and now - plan.since > cfg.rendezvous_timeout_s:
             plan.combine, plan.path, plan.goal = None, None, None  # give the call back
-            self._set(j, "returning")  # (free again: not left standing where it gave up)
+            self._set(j, "staged")
             return 0.0, 0.0
         if state == "rendezvous":
             i = plan.combine

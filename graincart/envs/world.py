@@ -478,7 +478,7 @@ CART_STATES = (
 CART_TRANSITIONS = {
     "staged": ("called", "to_truck"),
     "called": ("rendezvous", "staged"),
-    "rendezvous": ("unloading", "departing", "staged", "returning"),
+    "rendezvous": ("unloading", "departing", "staged"),
     "unloading": ("departing",),
     "departing": ("to_truck", "called", "staged", "returning"),
     "to_truck": ("dumping", "staged"),
