@@ -176,24 +176,3 @@ def test_a_bent_rig_escaping_backwards_straightens_its_hitch():
     assert shield.escapes >= 1 and backing
     assert max(backing) <= bent + 0.02 and backing[-1] < bent
     assert world.state().collisions == 0
-
-
-def test_a_combine_let_go_after_a_deadlock_still_stops_short_of_touching():
-    # Held release_after_s for a cart that cannot move (here: commanded to stand), the
-    # combine goes on for release_s, but only up to touching, never into the cart.
-    world = World(
-        preset("full-scale"),
-        [straight(speed=2.5)],
-        cart_starts=((40.0, 0.0, math.pi / 2), (0.0, 300.0, 0.0)),
-        unload_start_s=math.inf,
-    )
-    world.reset(0)
-    shield = CollisionShield(world, release_after_s=5.0, release_s=20.0)
-    held_at = None
-    for _ in range(400):
-        commands, scales = shield([(0.0, 0.0)] * 2, [1.0])
-        world.step_fleet(commands, scales)
-        if held_at is None and scales[0] == 0.0:
-            held_at = world.combines[0].tau
-    assert held_at is not None and world.combines[0].tau > held_at  # let go on
-    assert world.state().collisions == 0  # before: 2 contact begins

@@ -82,8 +82,7 @@ class CollisionShield:
     a cart braked ``escape_after_s`` [s] for a vehicle that stands too creeps ``escape_m``
     [m] away where a move opens the gap, and
     a combine held ``release_after_s`` [s] (a deadlock no escape resolved) goes on for
-    ``release_s`` [s] within ``margin_m``, stopped only short of touching. Vehicles are
-    numbered combines first, then carts."""
+    ``release_s`` [s]. Vehicles are numbered combines first, then carts."""
 
     def __init__(
         self,
@@ -254,13 +253,7 @@ class CollisionShield:
         gaps[near] = rectangle_gaps(pose_a[near], box_a[near], pose_b[near], box_b[near])
         gaps = gaps.min(axis=1)  # (P, K + 1)
         now, ahead = gaps[:, 0], gaps[:, 1:].min(axis=1)
-        now_s, released = self.world.time_s, self._released_until
-        margin = [
-            0.0
-            if pair in self._formation or now_s < released.get(min(pair), -math.inf)
-            else self.margin_m
-            for pair in pairs
-        ]
+        margin = [0.0 if pair in self._formation else self.margin_m for pair in pairs]
         hit = (ahead < np.asarray(margin)) & (ahead < now - CLOSING_TOLERANCE_M)
         return [pair for pair, h in zip(pairs, hit, strict=True) if h]
 
@@ -293,8 +286,11 @@ class CollisionShield:
         return float(now - then)
 
     def _may_stop(self, k: int, scales) -> bool:
-        """Whether the shield may stop vehicle k: any cart; a combine that moves."""
-        return k >= len(self.world.combines) or scales[k] > 0.0
+        """Whether the shield may stop vehicle k: any cart; a combine that moves and is not
+        let go after a deadlock (held ``release_after_s``, free for ``release_s``)."""
+        if k >= len(self.world.combines):
+            return True
+        return scales[k] > 0.0 and self.world.time_s >= self._released_until.get(k, -math.inf)
 
     def _stop(self, k: int, commands, scales) -> None:
         n_c = len(self.world.combines)
