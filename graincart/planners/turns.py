@@ -186,12 +186,13 @@ def plan_turn(
         states, cost = tree.states[frontier], tree.cost[frontier]
         may_leave = ~tree.clean[frontier] & (cost < off_free_m)
         came = tree.move[frontier]
+        # a pose bent past the limit may move if no sample bends it further
+        limit = np.maximum(np.abs(_wrap(states[:, 2] - states[:, 3])), rig.max_hitch)[:, None]
         for m, (direction, steer) in enumerate(MOVES):
             nxt, path = advance(rig, states, direction, steer, STEP_M)
             checked = path[:, CHECK_EVERY - 1 :: CHECK_EVERY]
             phi = _wrap(checked[..., 2] - checked[..., 3])
-            bent = np.abs(_wrap(states[:, 2] - states[:, 3]))
-            ok = (np.abs(phi) <= np.maximum(bent, rig.max_hitch)[:, None]).all(axis=1)
+            ok = (np.abs(phi) <= limit).all(axis=1)
             on_free, on_open = np.zeros(len(ok), bool), np.zeros(len(ok), bool)
             if ok.any():
                 pts = footprint(rig, checked[ok]).reshape(-1, 2)
