@@ -220,6 +220,30 @@ def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
     assert controller.plans[0].combine == far
 
 
+def test_the_optimiser_sends_the_cart_to_arrive_before_the_combine_stops_for_it():
+    # A combine stops for a cart at hold_fill, not at a full tank: the optimiser must send
+    # the cart so that it arrives by then (it once timed the full tank, and combines stood).
+    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
+    setup = build_fleet(field, combines=1, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(
+        world, "optimising", staging=setup.staging, opening_s=setup.opening_s
+    )
+    while world.time_s < 45.0:  # the intake rate is measured over 30 s
+        world.step_fleet(*controller.act())
+    rate, cap = controller._rate(0), world.vehicles.combine.tank_capacity_kg
+    travel = controller._travel_s(0, 0)
+    hold = controller.config.hold_fill * cap
+    lead = 60.0  # the optimiser's spare seconds on arrival
+    assert (cap - hold) / rate > lead  # timed to the full tank, it would not go yet
+    for seconds_to_hold, sent in ((travel + 20.0, True), (travel + 200.0, False)):
+        world.combines[0].tank_kg = hold - rate * seconds_to_hold
+        controller.plans[0].combine = None
+        controller._update_calls()
+        controller._dispatch()
+        assert (controller.plans[0].combine == 0) is sent
+
+
 @pytest.mark.parametrize("dispatcher", ["heuristic", "optimising"])
 def test_a_cart_that_gets_no_grain_serves_another_combine_first(dispatcher):
     # A combine whose auger delivers nothing to the cart (on the Dutch parcel a finished

@@ -698,6 +698,15 @@ class FleetController:
         dt = w.time_s - t0
         return (c.harvested_kg - kg0) / dt if dt > 1.0 else 0.0
 
+    def _hold_in(self, i: int, rate: float) -> float:
+        """Seconds [s] until combine i's tank reaches ``hold_fill``, where it stops for a cart
+        (see :meth:`_must_wait`), at intake ``rate`` [kg/s]; inf if nothing flows in."""
+        cap = self.world.vehicles.combine.tank_capacity_kg
+        room = max(self.config.hold_fill * cap - self.world.combines[i].tank_kg, 0.0)
+        if room <= 0.0:
+            return 0.0
+        return room / rate if rate > 0 else math.inf
+
     def _update_calls(self) -> None:
         w, cap = self.world, self.world.vehicles.combine.tank_capacity_kg
         served = {p.combine for p in self.plans if p.combine is not None}
@@ -710,9 +719,8 @@ class FleetController:
                 calling = c.tank_kg >= self.config.call_fill * cap or c.state == "done"
                 calling = calling or self.waiting[i]
             else:
-                full_in = (cap - c.tank_kg) / rate if rate > 0 else math.inf
-                calling = full_in <= self.config.horizon_s or c.state == "done" or c.held
-                calling = calling or self.waiting[i]
+                calling = self._hold_in(i, rate) <= self.config.horizon_s or c.state == "done"
+                calling = calling or c.held or self.waiting[i]
             if calling:
                 self.calls.setdefault(i, w.time_s)
             else:
@@ -757,7 +765,7 @@ class FleetController:
         self._note_failed_rendezvous()
         if not free or not self.calls:
             return
-        cap, cfg = w.vehicles.combine.tank_capacity_kg, self.config
+        cfg = self.config
 
         def failed(j: int, i: int) -> bool:
             return w.time_s - self._failed.get((j, i), -math.inf) < cfg.rendezvous_timeout_s
@@ -777,10 +785,9 @@ class FleetController:
         for a, j in enumerate(free):
             for b, i in enumerate(calls):
                 c, rate = w.combines[i], self._rate(i)
-                full_in = (cap - c.tank_kg) / rate if rate > 0 else math.inf
                 travel = self._travel_s(j, i)
                 due = c.state == "done" or c.held or self.waiting[i]  # stopped: rate 0
-                full_in = 0.0 if due else full_in
+                full_in = 0.0 if due else self._hold_in(i, rate)
                 cost[a, b] = travel + 1e5 * failed(j, i)  # another cart or combine first
                 leave[a, b] = full_in - travel - 60.0  # seconds to spare before it must go
         if len(free) < len(calls):
