@@ -359,3 +359,19 @@ def test_free_points_follow_the_cuts_and_the_holes():
     opened[on] = ~crop.blocked[iy[on], ix[on]]
     assert np.array_equal(crop.open_points(pts), opened)
     assert (opened & ~expected).any() and not crop.open_points(pts[pond]).any()
+
+
+def test_standing_kg_along_predicts_what_the_header_then_cuts():
+    """The grain ahead of a header along a curved path, predicted pose by pose without
+    cutting, against the cuts of driving that path (each cell counted once)."""
+    field = shapely.box(0.0, 0.0, 60.0, 40.0).difference(shapely.Point(30.0, 20.0).buffer(5.0))
+    crop = CropGrid.from_polygon(field, 0.8, 1.0, margin_m=3.0)
+    t = np.linspace(0.0, 1.0, 401)  # 0.2 m apart: under half a cell
+    poses = np.c_[5.0 + 50.0 * t, 20.0 + 12.0 * np.sin(3.0 * t), 0.5 * np.cos(3.0 * t)]
+    before = crop.standing().copy()
+    predicted = crop.standing_kg_along(poses[1:], 2.0, 3.0)
+    assert np.array_equal(crop.standing(), before)  # it cut nothing
+    cut = [crop.cut(a, b, 2.0, 3.0) for a, b in zip(poses[:-1], poses[1:], strict=True)]
+    assert predicted.sum() > 100.0
+    np.testing.assert_allclose(np.cumsum(predicted), np.cumsum(cut), atol=0.8 * 2)
+    assert crop.standing_kg_along(poses[1:], 2.0, 3.0).sum() == 0.0  # all cut now

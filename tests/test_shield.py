@@ -127,6 +127,33 @@ def test_a_combine_is_held_short_of_a_cart_standing_on_its_path():
     assert 40.0 - combine_x < 20.0
 
 
+def test_a_cart_that_holds_a_combine_too_long_is_driven_out_of_its_path():
+    # The deadlock: a cart told to stand in a combine's path. Held past release_after_s,
+    # the combine would go on into it; evicted first, the cart drives out and it passes.
+    def field():
+        world = World(
+            preset("full-scale"),
+            [straight(speed=2.5, duration=400.0)],
+            cart_starts=((40.0, 0.0, math.pi / 2), (0.0, 300.0, 0.0)),
+            unload_start_s=math.inf,
+        )
+        world.reset(0)
+        return world
+
+    steps = round(200.0 / field().control_dt)
+    world = field()
+    assert (
+        run(world, [(0.0, 0.0)] * 2, [1.0], CollisionShield(world, evict_after_s=math.inf), steps)
+        > 0
+    )
+    world = field()
+    shield = CollisionShield(world)
+    assert run(world, [(0.0, 0.0)] * 2, [1.0], shield, steps) == 0
+    assert shield.evictions > 0
+    assert world.combines[0].pose[0] > 60.0  # it went on past where the cart stood
+    assert abs(world.carts[0].ka[1]) > 5.0 and abs(world.carts[0].tr[1]) > 5.0  # out of its way
+
+
 def test_a_formation_pair_is_kept_only_from_touching():
     world = World(
         preset("full-scale"),

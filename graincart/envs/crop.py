@@ -191,6 +191,22 @@ class CropGrid:
         self.harvested_kg += kg
         return kg
 
+    def standing_kg_along(self, poses: np.ndarray, front: float, half_width: float) -> np.ndarray:
+        """(n,) grain [kg] a cutter bar (as :meth:`cut`) would cut at each of ``poses`` (n,
+        3) in turn, each standing cell counted at the first pose whose bar covers it; cuts
+        nothing. Poses closer than half a cell apart miss no cell."""
+        step = 0.5 * self.cell_m
+        across = np.linspace(-half_width, half_width, math.ceil(2.0 * half_width / step) + 1)
+        x, y, th = (np.asarray(poses, float)[:, k : k + 1] for k in range(3))
+        c, s = np.cos(th), np.sin(th)
+        cells = self.cells(x + c * front - s * across, y + s * front + c * across).ravel()
+        pose_of = np.repeat(np.arange(len(poses)), across.size)
+        on = cells >= 0
+        cells, first = np.unique(cells[on], return_index=True)  # first: in pose order
+        standing = self._standing[cells]
+        weights = self._cell_kg[cells[standing]]
+        return np.bincount(pose_of[on][first[standing]], weights, minlength=len(poses))
+
     def traffic(self, before, after, tyre_width_m: float) -> None:
         """Wheels moved from ``before`` to ``after`` (k (x, y) pairs each) [m]: the cells
         under their track midpoints are trafficked, and where those cells stand, the track

@@ -1032,10 +1032,27 @@ class FleetController:
             cells = self._standing_cells[key] = crop.cells(*points)
         return bool(crop.free_cells(cells).all())
 
+    def _fill_in(self, i: int, kg: float) -> float:
+        """Track seconds [s] until combine i cuts ``kg`` more grain, from the standing crop
+        under its header along its route ahead; inf if not within ``horizon_s``."""
+        if kg <= 0.0:
+            return 0.0
+        w, c = self.world, self.world.combines[i]
+        step = 0.5 * w.crop.cell_m / max(self._track_speed[i], 0.1)  # the bar misses no cell
+        times = np.arange(c.tau, min(c.tau + self.config.horizon_s, c.track.t_end), step)
+        header = w.vehicles.combine
+        kg_ahead = np.cumsum(
+            w.crop.standing_kg_along(
+                self._track_poses(i, times), header.header_front, 0.5 * header.header_width
+            )
+        )
+        k = int(np.searchsorted(kg_ahead, kg))
+        return float(times[k] - c.tau) if k < times.size else math.inf
+
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
-        and its tank is past ``hold_fill``, or past ``wait_fill`` and would be full (at its
-        mean intake per track second) before the next place ahead where one can; not while
+        and its tank is past ``hold_fill``, or past ``wait_fill`` and would be full (from the
+        standing crop ahead, :meth:`_fill_in`) before the next place ahead where one can; not while
         a cart waits ahead for it that it reaches in 0.8 of that time (checked every 5
         s)."""
         w, c, cfg = self.world, self.world.combines[i], self.config
@@ -1045,8 +1062,7 @@ class FleetController:
         verdict = False
         if self._standing_clear(c.pose):
             cap = c_cap(w)
-            rate = c.harvested_kg / max(c.tau - c.track.t_start, 1.0)
-            room_s = (cfg.full_fill * cap - c.tank_kg) / max(rate, 1e-9)
+            room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
             verdict = c.tank_kg >= cfg.hold_fill * cap
             if not verdict and room_s < cfg.horizon_s and c.tank_kg >= cfg.wait_fill * cap:
                 end = min(c.tau + room_s, c.track.t_end)

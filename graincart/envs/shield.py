@@ -80,8 +80,9 @@ class CollisionShield:
     """Stops the vehicles whose commands would bring them within ``margin_m`` [m] of another
     in the next ``horizon_s`` [s], sampled every ``step_s`` [s] (see the module docstring);
     a cart braked ``escape_after_s`` [s] for a vehicle that stands too creeps ``escape_m``
-    [m] away where a move opens the gap, and
-    a combine held ``release_after_s`` [s] (a deadlock no escape resolved) goes on for
+    [m] away where a move opens the gap; a cart that has held a combine ``evict_after_s``
+    [s] drives out of its path, over standing crop if it must (:meth:`_evict`); and
+    a combine held ``release_after_s`` [s] (a deadlock nothing resolved) goes on for
     ``release_s`` [s]. Vehicles are numbered combines first, then carts."""
 
     def __init__(
@@ -94,11 +95,18 @@ class CollisionShield:
         escape_m: float = 4.0,
         release_after_s: float = 120.0,
         release_s: float = 30.0,
+        evict_after_s: float = 45.0,
     ):
         v = world.vehicles
         self.world, self.margin_m, self.step_s = world, margin_m, step_s
         self.escape_after_s, self.escape_m = escape_after_s, escape_m
         self.release_after_s, self.release_s = release_after_s, release_s
+        self.evict_after_s = evict_after_s
+        self._held_for: dict[int, int] = {}
+        """Held combine -> the cart (vehicle number) it was last held for."""
+        self._evicting: dict[int, int] = {}
+        """Cart -> the combine whose path it is driving out of."""
+        self.evictions = 0
         self._braked_since: dict[int, tuple[int, float]] = {}
         self._held_since: dict[int, float] = {}
         self._escaping: dict[int, tuple[tuple[float, float], tuple[float, float]]] = {}
@@ -315,6 +323,7 @@ class CollisionShield:
             self._held_since.clear()
             self._braked_since.clear()
             self._escaping.clear()
+            self._evicting.clear()
             return commands, scales
         poses = {k: self._poses(k, commands, scales) for k in {k for p in pairs for k in p}}
         stopped: set[int] = set()
@@ -344,11 +353,14 @@ class CollisionShield:
                 stopped.add(k)
                 if k >= n_c:
                     self.braked[k - n_c] = a + b - k
+                elif a + b - k >= n_c:
+                    self._held_for[k] = a + b - k
             self.overrides += len(chosen)
         now = self.world.time_s
         for i in range(n_c):
             if i not in stopped:
                 self._held_since.pop(i, None)
+                self._held_for.pop(i, None)
             elif now - self._held_since.setdefault(i, now) >= self.release_after_s:
                 self._released_until[i] = now + self.release_s  # a deadlock: let it go on
         for j in [j for j in self._braked_since if j not in self.braked]:
@@ -364,8 +376,15 @@ class CollisionShield:
             else:
                 commands[j], poses[n_c + j] = move, trial[n_c + j]  # go on with the escape
                 self.braked.pop(j, None)
+        for i, since in self._held_since.items():
+            m = self._held_for.get(i)
+            if m is not None and now - since >= self.evict_after_s:
+                self._evicting.setdefault(m - n_c, i)
+        for j, i in list(self._evicting.items()):
+            if not self._evict(j, i, checked, poses, commands):
+                del self._evicting[j]
         for j, other in list(self.braked.items()):
-            if j in self._escaping:
+            if j in self._escaping or j in self._evicting:
                 continue
             since = self._braked_since.setdefault(j, (other, now))
             if since[0] != other:
@@ -397,6 +416,52 @@ class CollisionShield:
         commands[j], poses[k] = move, paths[move]
         self._escaping[j] = (move, tuple(w.carts[j].tr[:2]))
         self.escapes += 1
+
+    def _evict(self, j: int, i: int, pairs, poses, commands) -> bool:
+        """Drive cart j on out of standing combine i's path (a deadlock: the cart stands in
+        its way, the shield holds it): of the slow moves of :meth:`_escape`, the one that
+        conflicts with nothing, keeps off holes and takes the rig farthest out to the side
+        it is on, over standing crop if it must. False once the rig is clear of the
+        combine's swath by the margin or far from it, or no move takes it farther out."""
+        w, n_c = self.world, len(self.world.combines)
+        k = n_c + j
+        cx, cy, tc = w.combines[i].pose
+        cs, sn = math.cos(tc), math.sin(tc)
+        now = np.array([w.carts[j].tr[:3], w.carts[j].ka[:3]])[:, None]
+        boxes = self._boxes_rig  # tractor body, cart bin
+
+        def lateral(path: np.ndarray) -> np.ndarray:  # the rig's box corners at its end [m]
+            x, y, th = (path[:, -1, d, None] for d in range(3))
+            lx = boxes[:, 0, None] + _CORNERS[:, 0] * boxes[:, 2, None]
+            ly = boxes[:, 1, None] + _CORNERS[:, 1] * boxes[:, 3, None]
+            px, py = x + np.cos(th) * lx - np.sin(th) * ly, y + np.sin(th) * lx + np.cos(th) * ly
+            return cs * (py - cy) - sn * (px - cx)
+
+        side = 1.0 if lateral(now).sum() >= 0.0 else -1.0
+        swath = float((abs(self._boxes_combine[:, 1]) + self._boxes_combine[:, 3]).max())
+
+        def out(path: np.ndarray) -> float:  # how far the rig is out of the swath [m]
+            return float((side * lateral(path)).min()) - swath
+
+        if out(now) >= self.margin_m or math.dist(now[0, 0, :2], (cx, cy)) > 8.0 * swath:
+            return False
+        lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
+        back = straightening_reverse(w, j, min(1.0, w.vehicles.tractor.max_reverse_speed))
+        mine = [pair for pair in pairs if k in pair]
+        best, gain = None, 0.05
+        for move in ((1.0, lock), (1.0, -lock), back, (1.0, 0.0)):
+            path = self._rig_poses(j, move)
+            if w.crop is not None and not w.crop.open_points(path[:, :, :2].reshape(-1, 2)).all():
+                continue
+            farther = out(path) - out(now)
+            if farther > gain and not self._conflicts(mine, {**poses, k: path}):
+                best, gain = (move, path), farther
+        if best is None:
+            return False
+        commands[j], poses[k] = best
+        self.braked.pop(j, None)
+        self.evictions += 1
+        return True
 
 
 _RA, _RB = np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])
