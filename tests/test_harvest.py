@@ -200,17 +200,24 @@ def test_a_rig_in_a_bay_too_small_for_a_u_turn_turns_round_in_physics_off_the_cr
     assert world.state().collisions == 0
 
 
+def box_fleet(dispatcher: str, combines: int):
+    """(world, controller): ``combines`` combines and one cart on a 220 x 110 m box, 45 s
+    in (the intake rates are measured over 30 s)."""
+    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
+    setup = build_fleet(field, combines=combines, carts=1, seed=0)
+    world = setup.world
+    controller = FleetController(
+        world, dispatcher, staging=setup.staging, opening_s=setup.opening_s
+    )
+    while world.time_s < 45.0:
+        world.step_fleet(*controller.act())
+    return world, controller
+
+
 def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
     # Two combines, one cart: the farther combine's tank is nearly full, the nearer one's
     # far from it. The cart must set off for the farther one (the nearer one is not due).
-    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
-    setup = build_fleet(field, combines=2, carts=1, seed=0)
-    world = setup.world
-    controller = FleetController(
-        world, "optimising", staging=setup.staging, opening_s=setup.opening_s
-    )
-    while world.time_s < 45.0:  # the intake rates are measured over 30 s
-        world.step_fleet(*controller.act())
+    world, controller = box_fleet("optimising", combines=2)
     cart = world.carts[0].tr[:2]
     near, far = sorted((0, 1), key=lambda i: math.dist(cart, world.combines[i].pose[:2]))
     cap = world.vehicles.combine.tank_capacity_kg
@@ -223,14 +230,7 @@ def test_with_one_cart_the_optimiser_sends_it_to_the_combine_that_fills_first():
 def test_the_optimiser_sends_the_cart_to_arrive_before_the_combine_stops_for_it():
     # A combine stops for a cart at hold_fill, not at a full tank: the optimiser must send
     # the cart so that it arrives by then (it once timed the full tank, and combines stood).
-    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
-    setup = build_fleet(field, combines=1, carts=1, seed=0)
-    world = setup.world
-    controller = FleetController(
-        world, "optimising", staging=setup.staging, opening_s=setup.opening_s
-    )
-    while world.time_s < 45.0:  # the intake rate is measured over 30 s
-        world.step_fleet(*controller.act())
+    world, controller = box_fleet("optimising", combines=1)
     rate, cap = controller._rate(0), world.vehicles.combine.tank_capacity_kg
     travel = controller._travel_s(0, 0)
     hold = controller.config.hold_fill * cap
@@ -250,14 +250,7 @@ def test_a_cart_that_gets_no_grain_serves_another_combine_first(dispatcher):
     # combine stood in the other's slot, out of its auger's reach): after
     # no_flow_timeout_s without grain the cart leaves, and the dispatcher sends it to the
     # other calling combine, not straight back.
-    field = Field(shapely.box(0.0, 0.0, 220.0, 110.0), "", (0.0, 0.0), "box 220 x 110 m", ())
-    setup = build_fleet(field, combines=2, carts=1, seed=0)
-    world = setup.world
-    controller = FleetController(
-        world, dispatcher, staging=setup.staging, opening_s=setup.opening_s
-    )
-    while world.time_s < 45.0:
-        world.step_fleet(*controller.act())
+    world, controller = box_fleet(dispatcher, combines=2)
     cap = world.vehicles.combine.tank_capacity_kg
     for c in world.combines:
         c.tank_kg = 0.9 * cap
