@@ -1052,19 +1052,19 @@ class FleetController:
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
         and its tank is past ``hold_fill``, or past ``wait_fill`` and would be full (from the
-        standing crop ahead, :meth:`_fill_in`) before the next place ahead where one can; not while
-        a cart waits ahead for it that it reaches in 0.8 of that time (checked every 5
-        s)."""
+        standing crop ahead, :meth:`_fill_in`) before the next place ahead where one can;
+        not while a cart waits ahead for it that it reaches in 0.8 of that time (checked
+        every 5 s)."""
         w, c, cfg = self.world, self.world.combines[i], self.config
         checked, verdict = self._wait_check[i]
         if w.time_s - checked < 5.0:
             return verdict
         verdict = False
-        if self._standing_clear(c.pose):
-            cap = c_cap(w)
+        cap = c_cap(w)
+        if c.tank_kg >= cfg.wait_fill * cap and self._standing_clear(c.pose):
             room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
             verdict = c.tank_kg >= cfg.hold_fill * cap
-            if not verdict and room_s < cfg.horizon_s and c.tank_kg >= cfg.wait_fill * cap:
+            if not verdict and room_s < cfg.horizon_s:
                 end = min(c.tau + room_s, c.track.t_end)
                 times = np.arange(c.tau + 10.0, end, 5.0)
                 reachable = (
