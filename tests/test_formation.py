@@ -43,10 +43,15 @@ def test_every_constraint_holds_at_every_sample(plans, window):
     assert gaps.min() >= 0.0
 
 
-def test_casadi_and_slsqp_agree_on_the_optimum(plans):
-    a, b = plans["casadi"].windows[0], plans["slsqp"].windows[0]
-    assert a.objective == pytest.approx(b.objective, rel=1e-6)
-    np.testing.assert_allclose(a.coeffs, b.coeffs, atol=2e-3)
+def test_casadi_and_slsqp_agree_on_the_optimum(plans, window):
+    # The same objective and the same deviation path (within 1 mm over the window). Not the
+    # same coefficients: the polynomial basis is ill-conditioned, and on the off-axle mount
+    # coefficients 2e-3 apart trace paths 3e-5 m apart (scipy 1.17.1, casadi 3.8.2).
+    a, b = plans["casadi"], plans["slsqp"]
+    assert a.windows[0].objective == pytest.approx(b.windows[0].objective, rel=1e-6)
+    sigma = np.linspace(*[float(x) for x in window.sigma([window.t_start, window.t_end])], 400)
+    (ax, ay), (bx, by) = a.deviation_jets(sigma, order=0), b.deviation_jets(sigma, order=0)
+    assert np.hypot(ax[0] - bx[0], ay[0] - by[0]).max() < 1e-3
 
 
 def test_minimax_objective_is_the_largest_deviation(plans, window):
