@@ -1062,8 +1062,10 @@ class FleetController:
         verdict = False
         cap = c_cap(w)
         if c.tank_kg >= cfg.wait_fill * cap and self._standing_clear(c.pose):
-            room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
+            room_s = None  # seconds to a full tank, looked up only where read (it costs ms)
             verdict = c.tank_kg >= cfg.hold_fill * cap
+            if not verdict:
+                room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
             if not verdict and room_s < cfg.horizon_s:
                 end = min(c.tau + room_s, c.track.t_end)
                 times = np.arange(c.tau + 10.0, end, 5.0)
@@ -1076,8 +1078,10 @@ class FleetController:
                 for p, u in zip(self.plans, w.carts, strict=True)
                 if p.combine == i and u.state == "rendezvous" and p.wait_tau is not None
             ]
-            if verdict and waits and min(waits) - c.tau < 0.8 * room_s:
-                verdict = False
+            if verdict and waits:
+                if room_s is None:
+                    room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
+                verdict = min(waits) - c.tau >= 0.8 * room_s
         self._wait_check[i] = (w.time_s, verdict)
         return verdict
 
