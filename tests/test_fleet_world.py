@@ -361,17 +361,22 @@ def test_free_points_follow_the_cuts_and_the_holes():
     assert (opened & ~expected).any() and not crop.open_points(pts[pond]).any()
 
 
-def test_standing_kg_along_predicts_what_the_header_then_cuts():
-    """The grain ahead of a header along a curved path, predicted pose by pose without
-    cutting, against the cuts of driving that path (each cell counted once)."""
+@pytest.mark.parametrize("chunk", [20000, 37])
+def test_first_cuts_predict_what_the_header_then_cuts(chunk):
+    """The grain ahead of a header along a curved path that crosses itself, predicted pose
+    by pose without cutting (each cell at the first pose that covers it, in chunks or
+    not), against the cuts of driving that path."""
     field = shapely.box(0.0, 0.0, 60.0, 40.0).difference(shapely.Point(30.0, 20.0).buffer(5.0))
     crop = CropGrid.from_polygon(field, 0.8, 1.0, margin_m=3.0)
-    t = np.linspace(0.0, 1.0, 401)  # 0.2 m apart: under half a cell
-    poses = np.c_[5.0 + 50.0 * t, 20.0 + 12.0 * np.sin(3.0 * t), 0.5 * np.cos(3.0 * t)]
+    t = np.linspace(0.0, 2.0 * math.pi, 801)  # 0.2-0.3 m apart: under half a cell
+    poses = np.c_[30.0 + 20.0 * np.sin(t), 20.0 + 12.0 * np.sin(2.0 * t), np.zeros_like(t)]
+    poses[:, 2] = np.arctan2(np.gradient(poses[:, 1]), np.gradient(poses[:, 0]))
     before = crop.standing().copy()
-    predicted = crop.standing_kg_along(poses[1:], 2.0, 3.0)
+    cells, first = crop.first_cuts(poses[1:], 2.0, 3.0, chunk=chunk)
+    assert np.all(np.diff(first) >= 0) and np.unique(cells).size == cells.size
+    predicted = np.bincount(first, crop.standing_kg(cells), minlength=len(poses) - 1)
     assert np.array_equal(crop.standing(), before)  # it cut nothing
     cut = [crop.cut(a, b, 2.0, 3.0) for a, b in zip(poses[:-1], poses[1:], strict=True)]
-    assert predicted.sum() > 100.0
+    assert predicted.sum() > 200.0
     np.testing.assert_allclose(np.cumsum(predicted), np.cumsum(cut), atol=0.8 * 2)
-    assert crop.standing_kg_along(poses[1:], 2.0, 3.0).sum() == 0.0  # all cut now
+    assert crop.standing_kg(cells).sum() == 0.0  # all cut now

@@ -191,21 +191,34 @@ class CropGrid:
         self.harvested_kg += kg
         return kg
 
-    def standing_kg_along(self, poses: np.ndarray, front: float, half_width: float) -> np.ndarray:
-        """(n,) grain [kg] a cutter bar (as :meth:`cut`) would cut at each of ``poses`` (n,
-        3) in turn, each standing cell counted at the first pose whose bar covers it; cuts
-        nothing. Poses closer than half a cell apart miss no cell."""
+    def first_cuts(
+        self, poses: np.ndarray, front: float, half_width: float, chunk: int = 20000
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The cells a cutter bar (as :meth:`cut`) covers along ``poses`` (n, 3), each once:
+        (cells, index of the first pose that covers it), in pose order; poses closer than
+        half a cell apart miss no cell. Cuts nothing (``chunk`` poses at a time)."""
         step = 0.5 * self.cell_m
         across = np.linspace(-half_width, half_width, math.ceil(2.0 * half_width / step) + 1)
-        x, y, th = (np.asarray(poses, float)[:, k : k + 1] for k in range(3))
-        c, s = np.cos(th), np.sin(th)
-        cells = self.cells(x + c * front - s * across, y + s * front + c * across).ravel()
-        pose_of = np.repeat(np.arange(len(poses)), across.size)
-        on = cells >= 0
-        cells, first = np.unique(cells[on], return_index=True)  # first: in pose order
-        standing = self._standing[cells]
-        weights = self._cell_kg[cells[standing]]
-        return np.bincount(pose_of[on][first[standing]], weights, minlength=len(poses))
+        parts_cells, parts_pose = [], []
+        for k0 in range(0, len(poses), chunk):
+            x, y, th = (np.asarray(poses[k0 : k0 + chunk], float)[:, d : d + 1] for d in range(3))
+            c, s = np.cos(th), np.sin(th)
+            cells = self.cells(x + c * front - s * across, y + s * front + c * across).ravel()
+            pose_of = k0 + np.repeat(np.arange(len(x)), across.size)
+            on = cells >= 0
+            cells, first = np.unique(cells[on], return_index=True)
+            parts_cells.append(cells)
+            parts_pose.append(pose_of[on][first])
+        cells, pose = np.concatenate(parts_cells), np.concatenate(parts_pose)
+        order = np.argsort(pose, kind="stable")  # chunks in pose order: the first wins below
+        cells, pose = cells[order], pose[order]
+        _, first = np.unique(cells, return_index=True)
+        first.sort()
+        return cells[first], pose[first]
+
+    def standing_kg(self, cells: np.ndarray) -> np.ndarray:
+        """Grain [kg] standing in each of ``cells`` (flat indices) now; 0 where cut."""
+        return np.where(self._standing[cells], self._cell_kg[cells], 0.0)
 
     def traffic(self, before, after, tyre_width_m: float) -> None:
         """Wheels moved from ``before`` to ``after`` (k (x, y) pairs each) [m]: the cells

@@ -380,6 +380,9 @@ class FleetController:
             for c, (_, x, y, _) in zip(world.combines, self._tracks, strict=True)
         ]
         """Each combine's top speed along its track table [m per track s] (1 % over)."""
+        self._route_cuts = [self._first_cuts(i) for i in range(len(world.combines))]
+        """Each combine's (cells its header covers along its route, each once, in order;
+        the track time [s] it first covers each)."""
         self._orders: list[int | None] = [None] * len(world.carts)
         """The combine each cart was last sent to, until it gets there."""
         self._failed: dict[tuple[int, int], float] = {}
@@ -1032,22 +1035,27 @@ class FleetController:
             cells = self._standing_cells[key] = crop.cells(*points)
         return bool(crop.free_cells(cells).all())
 
+    def _first_cuts(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`_route_cuts` of combine i: its route sampled half a cell apart."""
+        c, header = self.world.combines[i], self.world.vehicles.combine
+        step = 0.5 * self.world.crop.cell_m / max(self._track_speed[i], 0.1)
+        times = np.arange(c.track.t_start, c.track.t_end, step)
+        cells, pose = self.world.crop.first_cuts(
+            self._track_poses(i, times), header.header_front, 0.5 * header.header_width
+        )
+        return cells, times[pose]
+
     def _fill_in(self, i: int, kg: float) -> float:
         """Track seconds [s] until combine i cuts ``kg`` more grain, from the standing crop
-        under its header along its route ahead; inf if not within ``horizon_s``."""
+        its header first covers along its route ahead (:attr:`_route_cuts`; a cell it
+        covered before is cut); inf if not within ``horizon_s``."""
         if kg <= 0.0:
             return 0.0
-        w, c = self.world, self.world.combines[i]
-        step = 0.5 * w.crop.cell_m / max(self._track_speed[i], 0.1)  # the bar misses no cell
-        times = np.arange(c.tau, min(c.tau + self.config.horizon_s, c.track.t_end), step)
-        header = w.vehicles.combine
-        kg_ahead = np.cumsum(
-            w.crop.standing_kg_along(
-                self._track_poses(i, times), header.header_front, 0.5 * header.header_width
-            )
-        )
+        c, (cells, first_t) = self.world.combines[i], self._route_cuts[i]
+        a, b = np.searchsorted(first_t, (c.tau, c.tau + self.config.horizon_s))
+        kg_ahead = np.cumsum(self.world.crop.standing_kg(cells[a:b]))
         k = int(np.searchsorted(kg_ahead, kg))
-        return float(times[k] - c.tau) if k < times.size else math.inf
+        return float(first_t[a + k] - c.tau) if k < b - a else math.inf
 
     def _must_wait(self, i: int) -> bool:
         """Whether combine i should stop here for a cart: a cart can reach its slot here,
