@@ -107,19 +107,22 @@ def test_a_cart_driving_away_is_never_stopped():
     assert shield.overrides == 0
 
 
-def test_a_combine_is_held_short_of_a_cart_standing_on_its_path():
-    def field():
-        world = World(
-            preset("full-scale"),
-            [straight(speed=2.5)],
-            cart_starts=((40.0, 0.0, math.pi / 2), (0.0, 300.0, 0.0)),
-            unload_start_s=math.inf,
-        )
-        world.reset(0)
-        return world
+def cart_on_combine_path(duration: float = 200.0) -> World:
+    """A combine driving at 2.5 m/s along y = 0 for ``duration`` [s]; cart 0 standing across
+    its path 40 m on, cart 1 far away."""
+    world = World(
+        preset("full-scale"),
+        [straight(speed=2.5, duration=duration)],
+        cart_starts=((40.0, 0.0, math.pi / 2), (0.0, 300.0, 0.0)),
+        unload_start_s=math.inf,
+    )
+    world.reset(0)
+    return world
 
-    assert run(field(), [(0.0, 0.0)] * 2, [1.0], steps=250) > 0
-    world = field()
+
+def test_a_combine_is_held_short_of_a_cart_standing_on_its_path():
+    assert run(cart_on_combine_path(), [(0.0, 0.0)] * 2, [1.0], steps=250) > 0
+    world = cart_on_combine_path()
     shield = CollisionShield(world)
     assert run(world, [(0.0, 0.0)] * 2, [1.0], shield, steps=250) == 0
     assert world.combines[0].tau < 20.0  # held in front of the cart
@@ -130,23 +133,13 @@ def test_a_combine_is_held_short_of_a_cart_standing_on_its_path():
 def test_a_cart_that_holds_a_combine_too_long_is_driven_out_of_its_path():
     # The deadlock: a cart told to stand in a combine's path. Held past release_after_s,
     # the combine would go on into it; evicted first, the cart drives out and it passes.
-    def field():
-        world = World(
-            preset("full-scale"),
-            [straight(speed=2.5, duration=400.0)],
-            cart_starts=((40.0, 0.0, math.pi / 2), (0.0, 300.0, 0.0)),
-            unload_start_s=math.inf,
-        )
-        world.reset(0)
-        return world
-
-    steps = round(200.0 / field().control_dt)
-    world = field()
+    world = cart_on_combine_path(duration=400.0)
+    steps = round(200.0 / world.control_dt)
     assert (
         run(world, [(0.0, 0.0)] * 2, [1.0], CollisionShield(world, evict_after_s=math.inf), steps)
         > 0
     )
-    world = field()
+    world = cart_on_combine_path(duration=400.0)
     shield = CollisionShield(world)
     assert run(world, [(0.0, 0.0)] * 2, [1.0], shield, steps) == 0
     assert shield.evictions > 0

@@ -704,8 +704,7 @@ class FleetController:
     def _hold_in(self, i: int, rate: float) -> float:
         """Seconds [s] until combine i's tank reaches ``hold_fill``, where it stops for a cart
         (see :meth:`_must_wait`), at intake ``rate`` [kg/s]; inf if nothing flows in."""
-        cap = self.world.vehicles.combine.tank_capacity_kg
-        room = max(self.config.hold_fill * cap - self.world.combines[i].tank_kg, 0.0)
+        room = self.config.hold_fill * c_cap(self.world) - self.world.combines[i].tank_kg
         if room <= 0.0:
             return 0.0
         return room / rate if rate > 0 else math.inf
@@ -1070,10 +1069,8 @@ class FleetController:
         verdict = False
         cap = c_cap(w)
         if c.tank_kg >= cfg.wait_fill * cap and self._standing_clear(c.pose):
-            room_s = None  # seconds to a full tank, looked up only where read (it costs ms)
+            room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
             verdict = c.tank_kg >= cfg.hold_fill * cap
-            if not verdict:
-                room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
             if not verdict and room_s < cfg.horizon_s:
                 end = min(c.tau + room_s, c.track.t_end)
                 times = np.arange(c.tau + 10.0, end, 5.0)
@@ -1086,10 +1083,8 @@ class FleetController:
                 for p, u in zip(self.plans, w.carts, strict=True)
                 if p.combine == i and u.state == "rendezvous" and p.wait_tau is not None
             ]
-            if verdict and waits:
-                if room_s is None:
-                    room_s = self._fill_in(i, cfg.full_fill * cap - c.tank_kg)
-                verdict = min(waits) - c.tau >= 0.8 * room_s
+            if verdict and waits and min(waits) - c.tau < 0.8 * room_s:
+                verdict = False
         self._wait_check[i] = (w.time_s, verdict)
         return verdict
 

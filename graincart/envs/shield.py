@@ -120,6 +120,16 @@ class CollisionShield:
         self._boxes_rig = np.array(
             [axis_box(v.tractor.outline()["body"]), axis_box(v.cart.outline()["bin"])]
         )
+        boxes = self._boxes_rig
+        self._rig_corners = (
+            boxes[:, 0, None] + _CORNERS[:, 0] * boxes[:, 2, None],
+            boxes[:, 1, None] + _CORNERS[:, 1] * boxes[:, 3, None],
+        )
+        """(x, y) [m] of the corners of the tractor body and the cart bin in their frames."""
+        self._swath_half_m = float(
+            (abs(self._boxes_combine[:, 1]) + self._boxes_combine[:, 3]).max()
+        )
+        """Half the width of a combine's swept lane (body or header) [m]."""
         self._circles = [
             [math.hypot(*b[:2]) + math.hypot(*b[2:]) for b in boxes]
             for boxes in (self._boxes_combine, self._boxes_rig)
@@ -402,9 +412,7 @@ class CollisionShield:
         w = self.world
         k = len(w.combines) + j
         mine = [pair for pair in pairs if k in pair]
-        lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
-        back = straightening_reverse(w, j, min(1.0, w.vehicles.tractor.max_reverse_speed))
-        moves = [back, (1.0, 0.0), (1.0, lock), (1.0, -lock)]
+        moves = self._slow_moves(j)
         paths = {move: self._rig_poses(j, move) for move in moves}
         crop = w.crop
         for move in moves:
@@ -417,6 +425,14 @@ class CollisionShield:
         self._escaping[j] = (move, tuple(w.carts[j].tr[:2]))
         self.escapes += 1
 
+    def _slow_moves(self, j: int) -> list[tuple[float, float]]:
+        """Cart j's slow (speed, turn) moves out of the way: back with its hitch steered
+        straight, straight on, on at full lock either way."""
+        w = self.world
+        lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
+        back = straightening_reverse(w, j, min(1.0, w.vehicles.tractor.max_reverse_speed))
+        return [back, (1.0, 0.0), (1.0, lock), (1.0, -lock)]
+
     def _evict(self, j: int, i: int, pairs, poses, commands) -> bool:
         """Drive cart j on out of standing combine i's path (a deadlock: the cart stands in
         its way, the shield holds it): of the slow moves of :meth:`_escape`, the one that
@@ -428,28 +444,25 @@ class CollisionShield:
         cx, cy, tc = w.combines[i].pose
         cs, sn = math.cos(tc), math.sin(tc)
         now = np.array([w.carts[j].tr[:3], w.carts[j].ka[:3]])[:, None]
-        boxes = self._boxes_rig  # tractor body, cart bin
+        lx, ly = self._rig_corners
 
         def lateral(path: np.ndarray) -> np.ndarray:  # the rig's box corners at its end [m]
             x, y, th = (path[:, -1, d, None] for d in range(3))
-            lx = boxes[:, 0, None] + _CORNERS[:, 0] * boxes[:, 2, None]
-            ly = boxes[:, 1, None] + _CORNERS[:, 1] * boxes[:, 3, None]
             px, py = x + np.cos(th) * lx - np.sin(th) * ly, y + np.sin(th) * lx + np.cos(th) * ly
             return cs * (py - cy) - sn * (px - cx)
 
         side = 1.0 if lateral(now).sum() >= 0.0 else -1.0
-        swath = float((abs(self._boxes_combine[:, 1]) + self._boxes_combine[:, 3]).max())
+        swath = self._swath_half_m
 
         def out(path: np.ndarray) -> float:  # how far the rig is out of the swath [m]
             return float((side * lateral(path)).min()) - swath
 
         if out(now) >= self.margin_m or math.dist(now[0, 0, :2], (cx, cy)) > 8.0 * swath:
             return False
-        lock = w.vehicles.tractor.max_steer if w.vehicles.tractor_model == "car" else 0.5
-        back = straightening_reverse(w, j, min(1.0, w.vehicles.tractor.max_reverse_speed))
+        back, straight, lock_left, lock_right = self._slow_moves(j)
         mine = [pair for pair in pairs if k in pair]
         best, gain = None, 0.05
-        for move in ((1.0, lock), (1.0, -lock), back, (1.0, 0.0)):
+        for move in (lock_left, lock_right, back, straight):
             path = self._rig_poses(j, move)
             if w.crop is not None and not w.crop.open_points(path[:, :, :2].reshape(-1, 2)).all():
                 continue
